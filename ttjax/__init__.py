@@ -1,0 +1,50 @@
+"""ttjax: differentiable, batched robot table tennis for a 7-DoF Barrett WAM, in JAX.
+
+Plans strikes with the Focused, Defensive and VHP players of [K18] / [M11], predicts ball flight with spin,
+estimates ball parameters from recorded data, and evaluates players in batched MuJoCo MJX rollouts.
+
+``import ttjax`` is cheap: submodules (and JAX itself) load on first use of an attribute.
+
+The public API:
+  ttjax.Params, ttjax.BallParams, ttjax.TableParams, ttjax.WAMParams, ttjax.load_params, ttjax.save_params
+  ttjax.ball        flight, table rebound, racket contact, prediction with differentiable events
+  ttjax.kinematics  WAM racket pose, normal and velocity
+  ttjax.plan        strike planning (see ttjax.planner)
+  ttjax.fit         parameter estimation from recorded trials (see ttjax.sysid)
+  ttjax.simulate    batched closed-loop MJX rollouts (see ttjax.sim)
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_ATTRS = {
+    "Params": ("ttjax.params", "Params"),
+    "BallParams": ("ttjax.params", "BallParams"),
+    "TableParams": ("ttjax.params", "TableParams"),
+    "WAMParams": ("ttjax.params", "WAMParams"),
+    "ParamsError": ("ttjax.params", "ParamsError"),
+    "load_params": ("ttjax.params", "load_params"),
+    "save_params": ("ttjax.params", "save_params"),
+    "plan": ("ttjax.planner", "plan"),
+    "Plan": ("ttjax.planner", "Plan"),
+    "fit": ("ttjax.sysid", "fit"),
+    "simulate": ("ttjax.sim", "simulate"),
+}
+_SUBMODULES = {"ball", "kinematics", "params", "trajectory", "planner", "solve", "filter", "io", "sysid", "sim"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _ATTRS:
+        module, attr = _ATTRS[name]
+        return getattr(importlib.import_module(module), attr)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"ttjax.{name}")
+    raise AttributeError(f"module 'ttjax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_ATTRS, *_SUBMODULES])

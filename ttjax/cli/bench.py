@@ -1,0 +1,27 @@
+"""`ttjax bench ...`: benchmarks that print a table and write JSON (implementations in ``ttjax.bench``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ttjax.cli import bench_app, configure_jax
+
+_OUT = typer.Option(Path("bench-results"), "--out", help="Folder for the JSON result.")
+
+
+@bench_app.command("ball")
+def bench_ball(
+    out: Path = _OUT,
+    batches: str = typer.Option("1,1000,10000", help="Comma-separated batch sizes."),
+    horizon: float = typer.Option(1.0, help="Prediction horizon, s."),
+    dt: float = typer.Option(0.002, help="Integration step, s."),
+    x64: bool = typer.Option(False, "--x64/--x32", help="Benchmark in float64 or float32."),
+    repeats: int = typer.Option(5, help="Timed repetitions per batch size (median reported)."),
+) -> None:
+    """Ball predictions per second over a horizon, per batch size, plus compile time."""
+    configure_jax(x64)
+    from ttjax.bench import ball
+
+    ball.run(out=out, batches=[int(b) for b in batches.split(",")], horizon=horizon, dt=dt, repeats=repeats)

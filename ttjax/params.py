@@ -1,0 +1,302 @@
+"""Physical and geometric parameters of the table tennis setup, as frozen pytrees.
+
+One place for every constant: the ball model ([K18] §3.1, Table A.3), the table and net geometry, and the
+Barrett WAM (link constants, limits, racket offset). Every field is a pytree *leaf*, so a ``Params`` passes
+through ``jit`` as data and can be differentiated (system identification fits ``BallParams`` by gradient).
+
+Frame (SCIENCE.md §1, used everywhere in ttjax): origin at the WAM base, **x** across the table (along the
+net), **y** along the table with the opponent at negative y (an incoming ball has v_y > 0), **z** up. SI units
+throughout: metres, seconds, radians, kilograms, newton-metres.
+
+Parameters load from and save to TOML or JSON (``load_params`` / ``save_params``). A file may give any subset
+of fields; the rest keep their defaults. Unknown keys, wrong types and physically impossible values raise
+``ParamsError`` naming the offending field, e.g. ``ball.table_restitution``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import jax
+
+__all__ = [
+    "BallParams",
+    "TableParams",
+    "WAMParams",
+    "Params",
+    "ParamsError",
+    "params_from_dict",
+    "params_to_dict",
+    "load_params",
+    "save_params",
+]
+
+
+class ParamsError(ValueError):
+    """An invalid parameter value or file; the message names the field."""
+
+
+def _pytree(cls):
+    """Freeze a dataclass and register all its fields as pytree leaves (data, not static metadata)."""
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
+
+
+@_pytree
+class BallParams:
+    """Ball flight, table rebound and racket contact model ([K18] eqs. 9–16).
+
+    Defaults are the values fitted to real data in [K18] Table A.3; the radii from SCIENCE.md §1.
+
+    Attributes:
+      drag: C_D in b̈ = g − C_D‖ḃ‖ḃ + C_L ω×ḃ (eq. 9), 1/m.
+      lift: C_L, the Magnus coefficient of eq. 9, 1/rad.
+      gravity: signed vertical acceleration g (negative: down), m/s².
+      table_friction: μ_t, table friction coefficient (eq. 12).
+      table_restitution: ε_t, table coefficient of restitution (eq. 11), in [0, 1].
+      racket_friction: κ, racket friction coefficient (eq. 15), in [0, 1].
+      racket_restitution: ε_r, racket coefficient of restitution (eq. 15), in [0, 1].
+      ball_radius: r_B, m.
+      racket_radius: r_R, m; the racket is a disc of this radius (contact set eq. 42).
+      ball_mass: kg; enters only the simulator's dynamics and energy bookkeeping.
+    """
+
+    drag: float = 0.141
+    lift: float = 0.001
+    gravity: float = -9.802
+    table_friction: float = 0.102
+    table_restitution: float = 0.883
+    racket_friction: float = 0.020
+    racket_restitution: float = 0.788
+    ball_radius: float = 0.02
+    racket_radius: float = 0.076
+    ball_mass: float = 0.0027
+
+
+@_pytree
+class TableParams:
+    """Table, net and floor geometry in the robot-base frame (SCIENCE.md §1).
+
+    Attributes:
+      width: w_T, extent along x, m.
+      length: l_T, extent along y, m.
+      x_center: x of the table's long centre line, m.
+      y_edge: y of the table edge on the robot's side, m; the table spans [y_edge − length, y_edge].
+      z: height of the table top z_T, m (−0.91 in the MPI simulator; estimable from data).
+      net_height: height of the net above the table top, m.
+      net_overhang: how far the net extends beyond each side of the table along x, m.
+      floor_z: height of the floor, m.
+      wall_height: z_wall of the net constraint (44): an upper bound for the ball's net-crossing height above
+        the table top, m. 1.0 m keeps returns low enough to be hard to smash without ruling out lobs.
+    """
+
+    width: float = 1.525
+    length: float = 2.76
+    x_center: float = 0.0
+    y_edge: float = -1.15
+    z: float = -0.91
+    net_height: float = 0.144
+    net_overhang: float = 0.1525
+    floor_z: float = -1.67
+    wall_height: float = 1.0
+
+    @property
+    def y_net(self):
+        """y of the net plane, y_edge − l_T/2."""
+        return self.y_edge - 0.5 * self.length
+
+    @property
+    def y_far(self):
+        """y of the table edge on the opponent's side."""
+        return self.y_edge - self.length
+
+
+@_pytree
+class WAMParams:
+    """Barrett WAM kinematic constants and limits (SCIENCE.md §3).
+
+    Joint-space tuples have 7 entries, joint 1 first. Position limits already include the 0.05 rad slack of
+    the MPI setup.
+
+    Attributes:
+      zsfe, zhr, yeb, zeb, ywr, zwr, zwfe: link constants of the transform chain, m.
+      racket_offset: distance from the wrist frame to the racket centre along the last local z, m.
+      q_min, q_max: joint position limits, rad.
+      qd_max: joint speed limit |q̇| ≤ qd_max, rad/s.
+      qdd_max: joint acceleration limit |q̈| ≤ qdd_max, rad/s².
+      torque_max: joint torque limits, N·m.
+    """
+
+    zsfe: float = 0.346
+    zhr: float = 0.505
+    yeb: float = 0.045
+    zeb: float = 0.045
+    ywr: float = -0.045
+    zwr: float = 0.045
+    zwfe: float = 0.255
+    racket_offset: float = 0.30
+    q_min: tuple[float, ...] = (-2.6, -2.0, -2.8, -0.9, -4.8, -1.6, -2.2)
+    q_max: tuple[float, ...] = (2.6, 2.0, 2.8, 3.1, 1.3, 1.6, 2.2)
+    qd_max: tuple[float, ...] = (10.0,) * 7
+    qdd_max: tuple[float, ...] = (200.0,) * 7
+    torque_max: tuple[float, ...] = (75.0, 125.0, 39.0, 30.0, 3.0, 4.0, 1.0)
+
+
+@_pytree
+class Params:
+    """Everything physical about the setup: ``ball``, ``table`` and ``wam``."""
+
+    ball: BallParams = dataclasses.field(default_factory=BallParams)
+    table: TableParams = dataclasses.field(default_factory=TableParams)
+    wam: WAMParams = dataclasses.field(default_factory=WAMParams)
+
+
+# Validation --------------------------------------------------------------------------------------------
+
+_SECTIONS = {"ball": BallParams, "table": TableParams, "wam": WAMParams}
+_NONNEGATIVE = {
+    "ball.drag",
+    "ball.lift",
+    "ball.table_friction",
+    "ball.racket_friction",
+    "table.net_height",
+    "table.wall_height",
+    "table.net_overhang",
+}
+_POSITIVE = {
+    "ball.ball_radius",
+    "ball.racket_radius",
+    "ball.ball_mass",
+    "table.width",
+    "table.length",
+    "wam.racket_offset",
+    "wam.qd_max",
+    "wam.qdd_max",
+    "wam.torque_max",
+}
+_UNIT_INTERVAL = {
+    "ball.table_restitution",
+    "ball.racket_restitution",
+    "ball.racket_friction",
+}
+
+
+def _check_scalar(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamsError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParamsError(f"{name}: must be finite, got {value}")
+    if name in _POSITIVE and value <= 0:
+        raise ParamsError(f"{name}: must be positive, got {value}")
+    if name in _NONNEGATIVE and value < 0:
+        raise ParamsError(f"{name}: must be non-negative, got {value}")
+    if name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
+        raise ParamsError(f"{name}: must lie in [0, 1], got {value}")
+    return value
+
+
+def _check_field(name: str, default: Any, value: Any) -> Any:
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ParamsError(f"{name}: expected a list of {len(default)} numbers, got {type(value).__name__}")
+        if len(value) != len(default):
+            raise ParamsError(f"{name}: expected {len(default)} entries (one per joint), got {len(value)}")
+        return tuple(_check_scalar(f"{name}[{i}]", v) for i, v in enumerate(value))
+    return _check_scalar(name, value)
+
+
+def _check_consistency(params: Params) -> None:
+    wam = params.wam
+    for i, (lo, hi) in enumerate(zip(wam.q_min, wam.q_max, strict=True)):
+        if lo >= hi:
+            raise ParamsError(f"wam.q_min[{i}]: must be below wam.q_max[{i}] ({lo} >= {hi})")
+    if params.ball.gravity >= 0:
+        raise ParamsError(f"ball.gravity: must be negative (z points up), got {params.ball.gravity}")
+    if params.table.floor_z >= params.table.z:
+        raise ParamsError(f"table.floor_z: must lie below table.z ({params.table.floor_z} >= {params.table.z})")
+
+
+def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Params:
+    """Build ``Params`` from a nested mapping ``{"ball": {...}, "table": {...}, "wam": {...}}``.
+
+    Missing sections and fields keep the values of ``base`` (the defaults if None). Raises ``ParamsError``
+    naming the field for unknown keys, wrong types and out-of-range values.
+    """
+    base = Params() if base is None else base
+    if not isinstance(data, Mapping):
+        raise ParamsError(f"parameters: expected a table of sections, got {type(data).__name__}")
+    sections = {}
+    for section, value in data.items():
+        if section not in _SECTIONS:
+            raise ParamsError(f"{section}: unknown section (expected one of {sorted(_SECTIONS)})")
+        if not isinstance(value, Mapping):
+            raise ParamsError(f"{section}: expected a table of fields, got {type(value).__name__}")
+        current = getattr(base, section)
+        fields = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
+        for key, v in value.items():
+            if key not in fields:
+                raise ParamsError(f"{section}.{key}: unknown field (known: {', '.join(fields)})")
+            fields[key] = _check_field(f"{section}.{key}", fields[key], v)
+        sections[section] = type(current)(**fields)
+    params = dataclasses.replace(base, **sections)
+    _check_consistency(params)
+    return params
+
+
+def params_to_dict(params: Params) -> dict[str, dict[str, Any]]:
+    """Nested plain-Python dictionary of ``params`` (tuples become lists), the inverse of ``params_from_dict``."""
+
+    def plain(v):
+        if isinstance(v, tuple):
+            return [float(x) for x in v]
+        return float(v)
+
+    return {
+        name: {f.name: plain(getattr(getattr(params, name), f.name)) for f in dataclasses.fields(section)}
+        for name, section in _SECTIONS.items()
+    }
+
+
+def load_params(path: str | Path, base: Params | None = None) -> Params:
+    """Load parameters from a ``.toml`` or ``.json`` file; errors name the file and the field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ParamsError(f"{path}: cannot read parameters file ({e.strerror})") from None
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        elif path.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+        else:
+            raise ParamsError(f"{path}: unknown parameters format {path.suffix!r} (use .toml or .json)")
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        raise ParamsError(f"{path}: not valid {path.suffix[1:].upper()}: {e}") from None
+    try:
+        return params_from_dict(data, base)
+    except ParamsError as e:
+        raise ParamsError(f"{path}: {e}") from None
+
+
+def save_params(params: Params, path: str | Path) -> Path:
+    """Write ``params`` to a ``.toml`` or ``.json`` file that ``load_params`` reads back exactly."""
+    import tomli_w
+
+    path = Path(path)
+    data = params_to_dict(params)
+    if path.suffix.lower() == ".json":
+        path.write_text(json.dumps(data, indent=2) + "\n")
+    elif path.suffix.lower() == ".toml":
+        path.write_text(tomli_w.dumps(data))
+    else:
+        raise ParamsError(f"{path}: unknown parameters format {path.suffix!r} (use .toml or .json)")
+    return path
