@@ -1,0 +1,82 @@
+"""The ``Plan`` pytree returned by every player, and the per-ball status codes.
+
+A plan is the cubic strike from (q₀, q̇₀) to the hitting state (q_f, q̇_f) in T, followed by the cubic
+return to the rest posture in T_rest ([K18] eqs. 7–8, 36–37). Every batched plan carries a status per ball
+so that one failed ball of ten thousand is visible without NaNs poisoning the batch.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax import trajectory
+
+__all__ = ["PlanStatus", "Plan", "status_name"]
+
+
+class PlanStatus(enum.IntEnum):
+    """Why a plan is (not) usable. Stable integer codes: they are written to result files."""
+
+    CONVERGED = 0  # solver converged; constraints met within tolerance; dense limit check passed
+    MAX_ITERATIONS = 1  # iteration budget spent before convergence (constraints may still be met)
+    INFEASIBLE = 2  # constraint violation above tolerance, or a joint limit crossed along the trajectory
+    INVALID_BALL = 3  # no legal bounce on the robot's court, ball never within reach, or non-finite input
+
+
+def status_name(code: int) -> str:
+    """Lower-case name of a ``PlanStatus`` code (e.g. for tables)."""
+    return PlanStatus(int(code)).name.lower()
+
+
+class Plan(NamedTuple):
+    """A strike plan for one ball, or a batch of them (leading dimensions ``...``).
+
+    Attributes:
+      q0, qd0: joint state at the start of the strike (..., 7), rad and rad/s.
+      q_f, qd_f: hitting state (..., 7).
+      T: hitting time measured from the start of the strike (...), s.
+      q_rest: posture the return goes to (..., 7); T_rest: duration of the return (...), s.
+      face: +1 if the racket hits with the normal of ``ttjax.kinematics``, −1 with the other face (...).
+      status: ``PlanStatus`` code (...), int32.
+      cost: objective value at the solution (...).
+      eq_violation, ineq_violation: max |c_eq| and max(0, c_in) at the solution (...).
+      iterations: solver iterations used (...), int32.
+      multipliers: Lagrange multiplier state of the solver, for warm starts (pytree).
+    """
+
+    q0: jax.Array
+    qd0: jax.Array
+    q_f: jax.Array
+    qd_f: jax.Array
+    T: jax.Array
+    q_rest: jax.Array
+    T_rest: jax.Array
+    face: jax.Array
+    status: jax.Array
+    cost: jax.Array
+    eq_violation: jax.Array
+    ineq_violation: jax.Array
+    iterations: jax.Array
+    multipliers: object = None
+
+    @property
+    def ok(self) -> jax.Array:
+        """Whether the plan may be executed (status CONVERGED)."""
+        return self.status == PlanStatus.CONVERGED
+
+    def segments(self) -> tuple[trajectory.Cubic, trajectory.Cubic]:
+        """The strike and return cubics."""
+        return trajectory.strike_and_return(self.q0, self.qd0, self.q_f, self.qd_f, self.T, self.q_rest, self.T_rest)
+
+    def evaluate(self, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Joint position, velocity and acceleration at times t (s since the strike began), strike then return.
+
+        For a batched plan, t broadcasts against the batch shape (e.g. t of shape (K, 1) for K samples of a
+        batch of shape (B,) gives (K, B, 7)).
+        """
+        strike, ret = self.segments()
+        return trajectory.evaluate_strike_and_return(strike, ret, jnp.asarray(t))
