@@ -1,0 +1,184 @@
+"""What the optimising players share: the strike problem's data, its decision vector, and the initial guess.
+
+The decision vector of both [K18] players is x = (q_f, q̇_f, T): the hitting posture, the joint velocities at
+the hit and the hitting time, 2n + 1 = 15 numbers. ``StrikeProblem`` holds everything else as data (a pytree),
+so one jitted function serves every ball and ``vmap`` batches them.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax import ball as ballmod
+from ttjax import ik, kinematics, targets, trajectory
+from ttjax.params import Params
+
+__all__ = [
+    "StrikeProblem",
+    "split",
+    "join",
+    "segments",
+    "limit_constraints",
+    "effort",
+    "bounds",
+    "hitting_window",
+    "initial_guess",
+    "SHOULDER",
+    "REACH",
+]
+
+SHOULDER = jnp.array([0.0, 0.0, -0.346])
+"""Shoulder centre of the hanging WAM in the base frame (the first joint's offset ZSFE, pointing down)."""
+
+REACH = 1.10
+"""Largest distance from the shoulder at which the racket centre can be placed with a usable normal, m
+(the kinematic maximum is ≈ 1.155 m with the arm stretched)."""
+
+
+class StrikeProblem(NamedTuple):
+    """Data of one ball's strike problem (a pytree; batched by ``vmap``).
+
+    Attributes:
+      q0, qd0: arm state at the start of the strike (7,).
+      q_rest: rest posture of the return (7,); T_rest: return duration, s.
+      table: desired racket quantities on the predicted path (``targets.HitTable``; path (K, 3)).
+      spin: ball spin (3,), rad/s.
+      t_lo, t_hi: admissible hitting times, s (after the bounce, ball within reach).
+      face: racket face used, ±1.
+      weights: per-joint effort weights R (7,).
+      params: the setup.
+    """
+
+    q0: jax.Array
+    qd0: jax.Array
+    q_rest: jax.Array
+    T_rest: jax.Array
+    table: targets.HitTable
+    spin: jax.Array
+    t_lo: jax.Array
+    t_hi: jax.Array
+    face: jax.Array
+    weights: jax.Array
+    params: Params
+
+
+def split(x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """x = (q_f, q̇_f, T) ↦ its three parts."""
+    return x[:7], x[7:14], x[14]
+
+
+def join(q_f: jax.Array, qd_f: jax.Array, T: jax.Array) -> jax.Array:
+    return jnp.concatenate([q_f, qd_f, jnp.reshape(T, (1,))])
+
+
+def segments(x: jax.Array, p: StrikeProblem) -> tuple[trajectory.Cubic, trajectory.Cubic]:
+    """Strike (7–8) and return (36–37) cubics of the decision vector."""
+    q_f, qd_f, T = split(x)
+    return trajectory.strike_and_return(p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest)
+
+
+EFFORT_SCALE = 1e-3
+"""Scale of the acceleration cost in the objective (rad²/s³ → O(1) numbers for the solver)."""
+
+
+def effort(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """[K18] (30): ∫ q̈ᵀRq̈ over the strike and the return, scaled by ``EFFORT_SCALE``."""
+    strike, ret = segments(x, p)
+    return EFFORT_SCALE * (trajectory.cost(strike, p.weights) + trajectory.cost(ret, p.weights))
+
+
+def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = True) -> jax.Array:
+    """Joint position, speed and acceleration limits over the whole strike (and return), ≤ 0 when met.
+
+    [K18] (34–35, 38–40; 57–58 for the Defensive Player). Speed and acceleration terms are divided by
+    their limits so every entry is a fraction of its limit (rad for positions).
+    """
+    wam = p.params.wam
+    dtype = x.dtype
+    qd_max, qdd_max = jnp.asarray(wam.qd_max, dtype), jnp.asarray(wam.qdd_max, dtype)
+
+    def terms(c):
+        m = trajectory.limit_margins(c, wam)
+        return [m.q_lower, m.q_upper, m.qd / qd_max, m.qdd / qdd_max]
+
+    strike, ret = segments(x, p)
+    parts = terms(strike) + (terms(ret) if include_return else [])
+    return jnp.concatenate(parts)
+
+
+def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
+    """Box bounds of x: joint limits for q_f, speed limits for q̇_f, the hitting window for T."""
+    wam = p.params.wam
+    dtype = p.q0.dtype
+    lo = jnp.concatenate([jnp.asarray(wam.q_min, dtype), -jnp.asarray(wam.qd_max, dtype), jnp.reshape(p.t_lo, (1,))])
+    hi = jnp.concatenate([jnp.asarray(wam.q_max, dtype), jnp.asarray(wam.qd_max, dtype), jnp.reshape(p.t_hi, (1,))])
+    return lo, hi
+
+
+class Window(NamedTuple):
+    """Admissible hitting times on a predicted path and whether the ball can be hit at all."""
+
+    t_lo: jax.Array
+    t_hi: jax.Array
+    t_guess: jax.Array
+    valid: jax.Array
+
+
+def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
+    """Hitting times after a legal bounce on the robot's court with the ball within reach.
+
+    Valid when the ball bounces on the robot's court (court side +1) and some later sample lies within
+    ``REACH`` of the shoulder above the table-top plane. The initial guess is the time the ball crosses the
+    plane y = y_racket(q0) (the current racket's y, as a virtual hitting plane), or the middle of the window.
+    """
+    t = pred.t
+    bounce_ok = pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
+    after = t > pred.table.time + margin
+    dist = jnp.linalg.norm(pred.pos - SHOULDER, axis=-1)
+    above = pred.pos[..., 2] > params.table.z + params.ball.ball_radius
+    ok = after & (dist < REACH) & above  # samples after a floor contact rest on the floor: not above
+    any_ok = jnp.any(ok)
+    t_lo = jnp.min(jnp.where(ok, t, jnp.inf))
+    t_hi = jnp.max(jnp.where(ok, t, -jnp.inf))
+    t_lo = jnp.where(any_ok, t_lo, t[1])
+    t_hi = jnp.where(any_ok, t_hi, t[-1])
+    y_racket = kinematics.racket_pose(q0, params.wam)[0][1]
+    crossing = ok & (pred.pos[..., 1] >= y_racket)
+    t_cross = jnp.min(jnp.where(crossing, t, jnp.inf))
+    t_guess = jnp.where(jnp.isfinite(t_cross), t_cross, 0.5 * (t_lo + t_hi))
+    return Window(t_lo, t_hi, t_guess, bounce_ok & any_ok)
+
+
+def initial_guess(
+    p_table: targets.HitTable,
+    q0: jax.Array,
+    t_guess: jax.Array,
+    params: Params,
+    comfort: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """x₀ for the optimisers: IK to the ball at t_guess with the desired normal, q̇_f = J⁺v_des (64).
+
+    Both racket faces are tried; the one with the smaller IK residual wins. Returns (x0, face, ik_error).
+    """
+    dt = p_table.dt
+    b = targets.interpolate(p_table.ball_pos, t_guess, dt)
+    n_des = targets.interpolate(p_table.racket_normal, t_guess, dt)
+    n_des = n_des / jnp.linalg.norm(n_des)
+    v_des = targets.interpolate(p_table.racket_vel, t_guess, dt)
+
+    def attempt(face):
+        res = ik.solve_ik(b, n_des, q0, params.wam, comfort=comfort, face=face)
+        return res, res.pos_error + 0.2 * res.normal_error
+
+    res_p, err_p = attempt(1.0)
+    res_m, err_m = attempt(-1.0)
+    use_p = err_p <= err_m
+    q_f = jnp.where(use_p, res_p.q, res_m.q)
+    face = jnp.where(use_p, 1.0, -1.0).astype(q0.dtype)
+    qd_f = ik.velocity_ik(q_f, v_des, params.wam)
+    qd_max = jnp.asarray(params.wam.qd_max, q0.dtype)
+    qd_f = jnp.clip(qd_f, -0.9 * qd_max, 0.9 * qd_max)
+    return join(q_f, qd_f, t_guess), face, jnp.minimum(err_p, err_m)

@@ -1,0 +1,106 @@
+"""The Defensive Player of [K18] §4.2: return the ball anywhere legal with the least effort.
+
+There are no equality constraints on the racket's velocity and normal: the outgoing ball follows from the
+racket state through the contact model (16) and its return flight, and only has to
+
+* be hit: the ball touches the racket face at T (hitting set (42));
+* cross the net above it and below the wall z_wall (net set (44–46));
+* land on the opponent's court, ``landing_margin`` inside its edges (landing set (47–49)).
+
+minimise ∫₀ᵀ q̈ᵀRq̈ dt + ∫ return + α_hit φ_hit + α_land φ_land     (55, 50)
+
+with φ the squared distances to the hitting and landing sets (α = 10), subject to the sets as constraints
+and the joint limits (57–58; here over the return as well, so that every accepted plan can be executed).
+The return flight is ``ball.return_flight`` (RK4 at 20 ms): differentiable in (q_f, q̇_f, T).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ttjax import ball as ballmod
+from ttjax import kinematics, targets
+from ttjax.players.common import StrikeProblem, effort, limit_constraints, split
+
+__all__ = ["objective", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
+
+ALPHA_HIT = 10.0
+ALPHA_LAND = 10.0
+LANDING_MARGIN = 0.2
+"""Distance kept from the court's edges and the net line, m."""
+NET_MARGIN = 0.05
+"""Clearance kept above the net's top, m."""
+RETURN_DT = 0.02
+RETURN_HORIZON = 1.4
+
+
+def _contact(x: jax.Array, p: StrikeProblem):
+    q_f, qd_f, T = split(x)
+    tab = p.table
+    pos, rot = kinematics.racket_pose(q_f, p.params.wam)
+    normal = p.face * kinematics.racket_normal(rot)
+    vel = kinematics.racket_jacobian(q_f, p.params.wam) @ qd_f
+    b = targets.interpolate(tab.ball_pos, T, tab.dt)
+    bv = targets.interpolate(tab.ball_vel, T, tab.dt)
+    return pos, normal, vel, b, bv
+
+
+def _return(x: jax.Array, p: StrikeProblem) -> ballmod.ReturnFlight:
+    _, normal, vel, b, bv = _contact(x, p)
+    return ballmod.return_flight(
+        b, bv, p.spin, vel, normal, p.params, dt=RETURN_DT, horizon=RETURN_HORIZON, integrator="rk4"
+    )
+
+
+def _landing_box(p: StrikeProblem, dtype):
+    t = p.params.table
+    half = 0.5 * t.width - LANDING_MARGIN
+    lo = jnp.array([t.x_center - half, t.y_far + LANDING_MARGIN], dtype)
+    hi = jnp.array([t.x_center + half, t.y_net - LANDING_MARGIN], dtype)
+    return lo, hi
+
+
+def _hit_residual(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """Ball centre minus the point one ball radius in front of the racket centre, (3,) m."""
+    pos, normal, _, b, _ = _contact(x, p)
+    return b - (pos + p.params.ball.ball_radius * normal)
+
+
+def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    rf = _return(x, p)
+    lo, hi = _landing_box(p, x.dtype)
+    land = rf.landing.pos[:2]
+    phi_land = jnp.sum(jnp.maximum(lo - land, 0.0) ** 2 + jnp.maximum(land - hi, 0.0) ** 2)
+    phi_hit = jnp.sum(_hit_residual(x, p) ** 2)
+    return effort(x, p) + ALPHA_HIT * phi_hit + ALPHA_LAND * phi_land
+
+
+def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The hitting condition (42) at its centre: 3 residuals, m."""
+    return _hit_residual(x, p)
+
+
+def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
+    rf = _return(x, p)
+    t = p.params.table
+    lo, hi = _landing_box(p, x.dtype)
+    land = rf.landing.pos[:2]
+    net_z = rf.net.pos[2] - t.z
+    r = p.params.ball.ball_radius
+    task = jnp.concatenate(
+        [
+            lo - land,
+            land - hi,
+            jnp.stack(
+                [
+                    t.net_height + r + NET_MARGIN - net_z,  # above the net (44–45)
+                    net_z - t.wall_height,  # below the wall (46)
+                    rf.net.time - rf.landing.time + 0.02,  # crosses the net before it lands
+                    0.5 - rf.landing.occurred.astype(x.dtype),  # lands within the horizon at all
+                ]
+            ),
+        ]
+    )
+    return jnp.concatenate([task, limit_constraints(x, p, include_return=True)])
