@@ -1,0 +1,219 @@
+"""Configuration of a closed-loop trial: a static part (shapes, modes) and per-trial data (a pytree).
+
+MuJoCo Playground style: the environment is data plus pure functions. ``SimConfig`` holds what changes the
+compiled program (player, estimator, tick counts, kinematic or MJX arm) and is hashable, so it is a static
+argument of ``jit``. ``Conditions`` holds everything numeric that a sweep varies per trial — ball gun
+distribution, camera noise, true and modelled physics, goal, T_land — as pytree leaves, so one compiled
+rollout serves a whole grid of conditions (vmapped along with the trials' random keys).
+
+Defaults reproduce the MPI simulator of SCIENCE.md §1, §3, §5: 2 ms control ticks (500 Hz), 60 Hz cameras,
+planning after N = 12 observations ([K18] §6), the centre ball gun with std 0.05.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from ttjax.params import Params
+
+__all__ = ["SimConfig", "Conditions", "GUN_SIDES", "gun_mean", "INIT_POSTURES", "make_conditions"]
+
+Estimator = Literal["true", "ekf"]
+
+GUN_SIDES = ("left", "centre", "right")
+"""Ball gun positions of the MPI simulator (SCIENCE.md §1)."""
+
+_GUN = {
+    "left": ((0.4, -4.11, -0.76), (-1.08, 4.80, 3.84)),
+    "centre": ((0.0, -4.11, -0.76), (0.0, 4.00, 3.84)),
+    "right": ((-0.4, -4.11, -0.76), (1.08, 4.80, 3.84)),
+}
+
+INIT_POSTURES = {
+    "right": (1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3),
+    "centre": (0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0),
+    "left": (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3),
+}
+"""Initial WAM postures of the MPI tests (SCIENCE.md §3), rad."""
+
+
+def gun_mean(side: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Mean ball position (m) and velocity (m/s) of the MPI ball gun on ``side`` (SCIENCE.md §1)."""
+    if side not in _GUN:
+        raise ValueError(f"gun: unknown side {side!r} (expected one of {', '.join(GUN_SIDES)})")
+    return _GUN[side]
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static configuration of the closed loop (hashable; changing it recompiles).
+
+    Attributes:
+      player: "vhp" | "focused" | "defensive" (``ttjax.planner``), a built-in of ``ttjax.sim.players``
+        ("plane": a simple virtual-hitting-plane player from ttjax's IK and targets; "hold": never moves),
+        or a hashable callable with the ``ttjax.sim.players.PlayerFn`` signature.
+      estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics)
+        or "ekf" (``ttjax.filter``, when available).
+      kinematic: True replaces MJX stepping by perfect tracking (q from the plan); torques are then not
+        computed (NaN). False steps the arm with ``mjx.step`` under the computed-torque controller.
+      contacts: keep MuJoCo's arm–table contacts in the MJX model (off by default: the arm never reaches
+        the table in these strikes, and collision detection dominates MJX's cost).
+      dt: control tick, s (2 ms: 500 Hz, SCIENCE.md §3).
+      duration: simulated time per trial, s (must cover the incoming flight and the return's landing).
+      camera_rate: observations per second (60 Hz vision).
+      n_obs_start: observations before the first plan (N = 12, [K18] §6).
+      replan_rate: re-planning rate, Hz ([K18] §6: 25, or 50 with strong spin); 0 plans once.
+      check_rate: while no plan is accepted, how often (Hz) the player is asked (the one-shot rate).
+      min_hit_time: an update is rejected if it would hit sooner than this, s.
+      kp, kd: PD gains of the tracking controller, 1/s² and 1/s (natural frequency √kp).
+    """
+
+    player: str | Callable = "plane"
+    estimator: Estimator = "true"
+    kinematic: bool = True
+    contacts: bool = False
+    dt: float = 0.002
+    duration: float = 2.2
+    camera_rate: float = 60.0
+    n_obs_start: int = 12
+    replan_rate: float = 0.0
+    check_rate: float = 50.0
+    min_hit_time: float = 0.02
+    kp: float = 900.0
+    kd: float = 60.0
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def plan_every(self) -> int:
+        """Ticks between planner calls: the re-planning period, or the one-shot check period."""
+        rate = self.replan_rate if self.replan_rate > 0 else self.check_rate
+        return max(1, int(round(1.0 / (rate * self.dt))))
+
+    def validate(self) -> None:
+        """Raise ValueError naming the field of an impossible value."""
+        if self.estimator not in ("true", "ekf"):
+            raise ValueError(f"estimator: expected 'true' or 'ekf', got {self.estimator!r}")
+        for name in ("dt", "duration", "camera_rate", "check_rate", "kp", "kd"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.replan_rate < 0:
+            raise ValueError(f"replan_rate: must be >= 0 (0 plans once), got {self.replan_rate}")
+        if self.n_obs_start < 1:
+            raise ValueError(f"n_obs_start: must be >= 1, got {self.n_obs_start}")
+        if self.camera_rate * self.dt > 1:
+            raise ValueError(f"camera_rate: at most one observation per tick (<= {1 / self.dt} Hz)")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Conditions:
+    """Per-trial numeric conditions (pytree leaves; a batch has a leading trial axis on every leaf).
+
+    Attributes:
+      gun_pos, gun_vel: mean initial ball position (3,) m and velocity (3,) m/s.
+      gun_pos_std, gun_vel_std: Gaussian std on every component of position (m) and velocity (m/s).
+      spin: true ball spin ω (3,) rad/s, constant in flight (topspin about −x for an incoming ball).
+      model_spin: spin assumed by the estimator and planner (3,), rad/s (zero: spin unknown, Fig. 9b).
+      obs_noise: camera position noise std, m. outlier_prob, outlier_std: probability and std (m) of a
+        gross outlier added to an observation. dropout_prob: probability that a frame is lost.
+      latency: delay between a camera frame and its delivery to the estimator, s (< 1 / camera_rate).
+      gate: an observation further than this from the estimate's prediction is rejected, m (true estimator).
+      q_init: initial (and rest) posture (7,), rad.
+      goal: landing goal b_goal (3,), m. t_land: T_land, s.
+      sim: the true physics (ball and table) and the WAM's limits. model: the physics the estimator and
+        planner assume (model mismatch: sim ≠ model).
+    """
+
+    gun_pos: jax.Array
+    gun_vel: jax.Array
+    gun_pos_std: jax.Array
+    gun_vel_std: jax.Array
+    spin: jax.Array
+    model_spin: jax.Array
+    obs_noise: jax.Array
+    outlier_prob: jax.Array
+    outlier_std: jax.Array
+    dropout_prob: jax.Array
+    latency: jax.Array
+    gate: jax.Array
+    q_init: jax.Array
+    goal: jax.Array
+    t_land: jax.Array
+    sim: Params
+    model: Params
+
+
+def _leafify(params: Params, dtype) -> Params:
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+
+
+def make_conditions(
+    *,
+    gun: str = "centre",
+    gun_pos: tuple[float, float, float] | None = None,
+    gun_vel: tuple[float, float, float] | None = None,
+    gun_pos_std: float = 0.05,
+    gun_vel_std: float = 0.05,
+    topspin: float = 0.0,
+    spin_known: bool = True,
+    obs_noise: float = 0.0,
+    outlier_prob: float = 0.0,
+    outlier_std: float = 0.3,
+    dropout_prob: float = 0.0,
+    latency: float = 0.0,
+    gate: float = 0.3,
+    posture: str | tuple[float, ...] = "centre",
+    goal: tuple[float, float, float] | None = None,
+    t_land: float = 0.6,
+    sim: Params | None = None,
+    model: Params | None = None,
+    dtype=None,
+) -> Conditions:
+    """One trial's ``Conditions`` from readable settings.
+
+    ``topspin`` (rad/s; 3000 rpm ≈ 314) spins the ball about −x, which for an incoming ball (v_y > 0)
+    makes the Magnus force of (9) point down. With ``spin_known`` False the estimator and planner assume
+    no spin and C_L = 0 ([K18] Fig. 9b). ``goal`` defaults to the centre of the opponent's court.
+    """
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    sim = Params() if sim is None else sim
+    model = sim if model is None else model
+    mean_pos, mean_vel = gun_mean(gun)
+    gun_pos = mean_pos if gun_pos is None else gun_pos
+    gun_vel = mean_vel if gun_vel is None else gun_vel
+    spin = (-topspin, 0.0, 0.0)
+    if not spin_known:
+        model = dataclasses.replace(model, ball=dataclasses.replace(model.ball, lift=0.0))
+    model_spin = spin if spin_known else (0.0, 0.0, 0.0)
+    if goal is None:
+        t = model.table
+        goal = (t.x_center, t.y_edge - 0.75 * t.length, t.z + model.ball.ball_radius)
+    q = INIT_POSTURES[posture] if isinstance(posture, str) else tuple(posture)
+    a = lambda v: jnp.asarray(v, dtype)
+    return Conditions(
+        gun_pos=a(gun_pos),
+        gun_vel=a(gun_vel),
+        gun_pos_std=a(gun_pos_std),
+        gun_vel_std=a(gun_vel_std),
+        spin=a(spin),
+        model_spin=a(model_spin),
+        obs_noise=a(obs_noise),
+        outlier_prob=a(outlier_prob),
+        outlier_std=a(outlier_std),
+        dropout_prob=a(dropout_prob),
+        latency=a(latency),
+        gate=a(gate),
+        q_init=a(q),
+        goal=a(goal),
+        t_land=a(t_land),
+        sim=_leafify(sim, dtype),
+        model=_leafify(model, dtype),
+    )

@@ -1,0 +1,147 @@
+"""Players as seen by the closed loop: one function per trial, ``PlayerFn``, returning a ``Plan``.
+
+The simulator never depends on how a plan is made. ``get_player`` maps a name to a ``PlayerFn``:
+
+* "vhp", "focused", "defensive": ``ttjax.planner.plan`` ([M11]; [K18] §4–5), imported when first used;
+* "plane": a compact virtual-hitting-plane player ([M11] §IV, [K18] §6.1) assembled from ttjax's own
+  pieces — ``ball.predict`` to the plane y = y_VHP after the bounce, the boundary value problem (21) for
+  the outgoing velocity (``targets.outgoing_velocity``), the inverted racket model (16)
+  (``ball.racket_inverse``), IK near the rest posture and q̇_f = J⁺v (64). No optimisation of T; useful as
+  a baseline and while the full planners are not available;
+* "hold": the arm stays where it is (a plan with q_f = q₀, q̇_f = 0), for tests.
+
+A ``PlayerFn`` takes unbatched arguments (the loop vmaps it over trials):
+``(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import jax.numpy as jnp
+
+from ttjax import ball as ballmod
+from ttjax import ik, targets, trajectory
+from ttjax.params import Params
+from ttjax.plan_types import Plan, PlanStatus
+
+__all__ = ["PlayerFn", "get_player", "make_plan", "hold_player", "fixed_player", "plane_player", "PLANNER_PLAYERS"]
+
+PlayerFn = Callable[..., Plan]
+PLANNER_PLAYERS = ("vhp", "focused", "defensive")
+T_REST = 1.0  # return duration, s ([K18] §4)
+
+
+def make_plan(q0, qd0, q_f, qd_f, T, q_rest, status, face=1.0) -> Plan:
+    """A ``Plan`` from its cubic ends, with zero cost / violation fields (for players without a solver)."""
+    z = jnp.zeros_like(jnp.asarray(T))
+    return Plan(
+        q0=q0,
+        qd0=qd0,
+        q_f=q_f,
+        qd_f=qd_f,
+        T=jnp.asarray(T),
+        q_rest=q_rest,
+        T_rest=z + T_REST,
+        face=z + face,
+        status=jnp.asarray(status, jnp.int32),
+        cost=z,
+        eq_violation=z,
+        ineq_violation=z,
+        iterations=jnp.zeros((), jnp.int32),
+    )
+
+
+def hold_player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
+    """Stay at q₀ (test player): a converged plan with q_f = q₀, q̇_f = 0, T = 0.5 s."""
+    return make_plan(q0, qd0, q0, jnp.zeros_like(qd0), jnp.asarray(0.5, q0.dtype), q0, PlanStatus.CONVERGED)
+
+
+@functools.cache
+def fixed_player(q_f: tuple[float, ...], qd_f: tuple[float, ...], T: float) -> PlayerFn:
+    """A test player that always plans the cubic to the hand-chosen state (q_f, q̇_f) in T seconds.
+
+    Cached so equal arguments give the same (hashable, static) function.
+    """
+
+    def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
+        qf = jnp.asarray(q_f, q0.dtype)
+        return make_plan(q0, qd0, qf, jnp.asarray(qd_f, q0.dtype), jnp.asarray(T, q0.dtype), q_rest, 0)
+
+    return player
+
+
+def plane_player(
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params: Params, *, y_plane: float = -0.5
+) -> Plan:
+    """Virtual hitting plane player ([M11] §IV; [K18] §6.1) from ttjax's building blocks; see module doc."""
+    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2)
+    y = pred.pos[:, 1]
+    after_bounce = pred.t > pred.table.time
+    cross = after_bounce[:-1] & (y[:-1] < y_plane) & (y[1:] >= y_plane)
+    k = jnp.argmax(cross)
+    found = jnp.any(cross) & pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
+    w = (y_plane - y[k]) / jnp.where(found, y[k + 1] - y[k], 1.0)
+    b = pred.pos[k] + w * (pred.pos[k + 1] - pred.pos[k])
+    v_in = pred.vel[k] + w * (pred.vel[k + 1] - pred.vel[k])
+    T = pred.t[k] + w * (pred.t[k + 1] - pred.t[k])
+    out = targets.outgoing_velocity(b, spin, goal, t_land, params)
+    v_r, n_r = ballmod.racket_inverse(v_in, spin, out, params.ball)
+    sols = [ik.solve_ik(b, n_r, q_rest, params.wam, face=f) for f in (1.0, -1.0)]
+    err = lambda s: s.pos_error + s.normal_error
+    use_plus = err(sols[0]) <= err(sols[1])
+    pick = lambda a, b_: jnp.where(use_plus, a, b_)
+    q_f = pick(sols[0].q, sols[1].q)
+    face = pick(1.0, -1.0)
+    qd_f = ik.velocity_ik(q_f, v_r, params.wam)
+    ok_ik = pick(sols[0].pos_error, sols[1].pos_error) < 0.01
+    ok_ik &= pick(sols[0].normal_error, sols[1].normal_error) < 0.01
+    T = jnp.where(found, T, 0.5)
+    strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T, q_rest, T_REST)
+    viol = jnp.maximum(
+        jnp.max(jnp.stack([jnp.max(v) for v in trajectory.limit_violations(strike, params.wam)])),
+        jnp.max(jnp.stack([jnp.max(v) for v in trajectory.limit_violations(ret, params.wam)])),
+    )
+    status = jnp.where(
+        ~found,
+        PlanStatus.INVALID_BALL,
+        jnp.where(ok_ik & (viol <= 0.0), PlanStatus.CONVERGED, PlanStatus.INFEASIBLE),
+    )
+    plan = make_plan(q0, qd0, q_f, qd_f, T, q_rest, status, face)
+    return plan._replace(ineq_violation=viol, eq_violation=pick(sols[0].pos_error, sols[1].pos_error))
+
+
+def _planner_player(name: str) -> PlayerFn:
+    try:
+        from ttjax import planner
+    except ImportError as e:  # the planners live in ttjax.planner
+        raise ValueError(f"player: {name!r} needs ttjax.planner, which is not available ({e})") from None
+
+    def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
+        return planner.plan(
+            q0, qd0, ball_pos, ball_vel, player=name, spin=spin, goal=goal, t_land=t_land, params=params
+        )
+
+    return player
+
+
+_BUILTIN = {"hold": hold_player, "plane": plane_player}
+
+
+@functools.cache
+def get_player(player: str | PlayerFn) -> PlayerFn:
+    """The ``PlayerFn`` for a name (see module doc) or the callable itself; ValueError for unknown names."""
+    if callable(player):
+        return player
+    if player in _BUILTIN:
+        return _BUILTIN[player]
+    if player in PLANNER_PLAYERS:
+        return _planner_player(player)
+    known = ", ".join([*PLANNER_PLAYERS, *_BUILTIN])
+    raise ValueError(f"player: unknown {player!r} (expected one of {known})")
+
+
+def player_names() -> tuple[str, ...]:
+    """All player names ``get_player`` accepts."""
+    return (*PLANNER_PLAYERS, *_BUILTIN)
