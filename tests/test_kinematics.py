@@ -75,9 +75,9 @@ def test_jacobians_match_finite_differences(rng: np.random.Generator) -> None:
 
 
 def test_jacobians_match_autodiff(rng: np.random.Generator) -> None:
-    q = jnp.asarray(_random_q(rng, 1)[0])
-    auto_pos = jax.jacfwd(lambda x: K.racket_pose(x)[0])(q)
-    auto_normal = jax.jacrev(lambda x: K.racket_normal(K.racket_pose(x)[1]))(q)
+    q = jnp.asarray(_random_q(rng, N))
+    pose_and_normal = lambda x: (K.racket_pose(x)[0], K.racket_normal(K.racket_pose(x)[1]))
+    auto_pos, auto_normal = jax.jit(jax.vmap(jax.jacfwd(pose_and_normal)))(q)
     np.testing.assert_allclose(K.racket_jacobian(q), auto_pos, rtol=0, atol=1e-12)
     np.testing.assert_allclose(K.normal_jacobian(q), auto_normal, rtol=0, atol=1e-12)
 
