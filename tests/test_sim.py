@@ -1,0 +1,137 @@
+"""Closed-loop simulator: ball flight and bounce, racket impact, tracking controller, outcome classification."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax import ball as ballmod
+from ttjax import kinematics, sim
+from ttjax.params import Params
+from ttjax.sim.outcome import Outcome
+
+DURATION = 1.0
+POSTURE = sim.INIT_POSTURES["centre"]
+
+
+def _aimed_at_racket(restitution: float):
+    """A ball launched 0.3 m in front of the resting racket's face, reaching its centre 0.1 s later."""
+    params = Params()
+    q = jnp.asarray(POSTURE)
+    pos, rot = kinematics.racket_pose(q)
+    n = kinematics.racket_normal(rot)
+    start = pos + 0.3 * n + jnp.array([0.0, 0.0, 0.01])
+    t = 0.1
+    vel = (pos - start) / t - 0.5 * jnp.array([0.0, 0.0, params.ball.gravity]) * t
+    sim_params = dataclasses.replace(params, ball=dataclasses.replace(params.ball, racket_restitution=restitution))
+    return sim.make_conditions(
+        gun_pos=tuple(map(float, start)),
+        gun_vel=tuple(map(float, vel)),
+        gun_pos_std=0.0,
+        gun_vel_std=0.0,
+        posture="centre",
+        sim=sim_params,
+    )
+
+
+@pytest.fixture(scope="module")
+def frozen_run():
+    """One compiled batch of three trials with an arm that never moves ("hold" player)."""
+    conds = [
+        sim.make_conditions(gun="left", posture="centre", topspin=100.0),  # a normal ball, spinning
+        _aimed_at_racket(0.6),  # straight at the racket
+        sim.make_conditions(gun="centre", gun_vel=(0.0, 7.5, 3.84), gun_vel_std=0.0),  # lands beyond the table
+    ]
+    cfg = sim.SimConfig(player="hold", duration=DURATION)
+    result, trace = sim.make_simulator(cfg, record=True)(sim.trial_keys(3, len(conds)), sim.batch_conditions(conds))
+    return conds, result, trace
+
+
+def test_frozen_arm_flight_equals_predict(frozen_run):
+    conds, result, trace = frozen_run
+    assert not bool(result.hit[0]) and float(result.min_distance[0]) > 0.2
+    pred = ballmod.predict(result.init_pos[0], result.init_vel[0], conds[0].spin, Params(), dt=0.002, horizon=DURATION)
+    assert bool(pred.bounced)
+    np.testing.assert_allclose(trace.ball_pos[:, 0], pred.pos[1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(trace.ball_vel[:, 0], pred.vel[1:], rtol=0, atol=1e-12)
+    # The arm stayed put.
+    np.testing.assert_allclose(trace.q[:, 0], np.broadcast_to(POSTURE, trace.q[:, 0].shape), atol=1e-12)
+
+
+def test_racket_impact_restitution(frozen_run):
+    conds, result, trace = frozen_run
+    assert bool(result.hit[1])
+    # Re-derive the impact from the recorded ball and racket samples: velocities before and after.
+    k = int(np.argmax(np.linalg.norm(np.diff(trace.ball_vel[:, 1], axis=0), axis=-1)))
+    v_in, v_out = np.asarray(trace.ball_vel[k, 1]), np.asarray(trace.ball_vel[k + 1, 1])
+    g = np.array([0.0, 0.0, Params().ball.gravity])
+    # Undo the flight of the rest of the tick (drag-free part is exact to O(dt·C_D‖v‖)).
+    _, rot = kinematics.racket_pose(jnp.asarray(POSTURE))
+    n = np.asarray(kinematics.racket_normal(rot))
+    vn_in, vn_out = n @ v_in, n @ v_out
+    ratio = -vn_out / vn_in
+    assert abs(ratio - 0.6) < 2e-3 * (1 + np.linalg.norm(g) * 0.002)
+    assert abs(ratio - Params().ball.racket_restitution) > 0.1  # the per-trial restitution is the one used
+    # Kinetic energy bookkeeping along the normal: E_out / E_in = ε_r² (racket at rest).
+    assert abs(vn_out**2 / vn_in**2 - 0.36) < 5e-3
+
+
+def test_outcome_of_frozen_runs(frozen_run):
+    _, result, _ = frozen_run
+    assert [int(o) for o in result.outcome] == [Outcome.MISSED, Outcome.INVALID, Outcome.INVALID]
+    assert bool(result.valid[0]) and not bool(result.valid[2])
+
+
+def _event(occurred, time, pos):
+    pos = jnp.asarray(pos, float)
+    return ballmod.Event(jnp.asarray(occurred), jnp.asarray(time, float), pos, jnp.zeros_like(pos))
+
+
+@pytest.mark.parametrize(
+    ("valid", "hit", "net", "landing", "expected"),
+    [
+        (False, True, (True, 0.3, (0.0, -2.53, -0.5)), (True, 0.6, (0.0, -3.2, -0.89)), Outcome.INVALID),
+        (True, False, (False, 0.0, (0.0, 0.0, 0.0)), (False, 0.0, (0.0, 0.0, 0.0)), Outcome.MISSED),
+        (True, True, (True, 0.3, (0.0, -2.53, -0.85)), (True, 0.6, (0.0, -3.2, -0.89)), Outcome.NET),
+        (True, True, (True, 0.3, (0.0, -2.53, -0.5)), (True, 0.6, (0.0, -3.2, -0.89)), Outcome.RETURNED),
+        (True, True, (True, 0.3, (0.0, -2.53, -0.5)), (True, 0.6, (0.0, -4.2, -0.89)), Outcome.OUT),
+        (True, True, (True, 0.3, (0.0, -2.53, -0.5)), (True, 0.6, (0.9, -3.2, -0.89)), Outcome.OUT),
+        (True, True, (False, 0.0, (0.0, -2.0, -0.5)), (True, 0.3, (0.0, -2.0, -0.89)), Outcome.OUT),
+        (True, True, (True, 0.3, (1.2, -2.53, -0.85)), (True, 0.6, (1.2, -3.2, -0.89)), Outcome.OUT),
+    ],
+)
+def test_classify_hand_made(valid, hit, net, landing, expected):
+    code = sim.classify(jnp.asarray(valid), jnp.asarray(hit), _event(*net), _event(*landing), Params())
+    assert int(code) == expected
+
+
+def test_tracking_controller_mjx():
+    """Computed torque + PD under mjx.step follows a planned cubic: max joint error over 40 ticks (80 ms of a 0.2 s, 0.15 rad cubic) < 2 mrad."""
+    from mujoco import mjx
+
+    from ttjax import trajectory
+
+    cfg = sim.SimConfig(kinematic=False)
+    env = sim.make_env(cfg)
+    q0 = jnp.asarray(POSTURE)
+    qf = q0 + jnp.array([0.1, -0.08, 0.1, 0.12, 0.1, -0.1, 0.15])
+    cub = trajectory.cubic(q0, jnp.zeros(7), qf, jnp.zeros(7), 0.2)
+    tau_max = Params().wam.torque_max
+    n = 40
+
+    def body(d, k):
+        q_d, qd_d, qdd_d = trajectory.evaluate(cub, jnp.minimum(k * cfg.dt, cub.T))
+        qdd_d = jnp.where(k * cfg.dt < cub.T, qdd_d, 0.0)
+        tau = sim.control_torque(env, d, q_d, qd_d, qdd_d, cfg.kp, cfg.kd, tau_max)
+        d = mjx.step(env.model, d.replace(ctrl=d.ctrl.at[env.actuators].set(tau)))
+        q_next, _, _ = trajectory.evaluate(cub, jnp.minimum((k + 1) * cfg.dt, cub.T))
+        return d, (d.qpos[env.arm_qpos] - q_next, tau)
+
+    d0 = mjx.make_data(env.model)
+    d0 = d0.replace(qpos=d0.qpos.at[env.arm_qpos].set(q0))
+    _, (err, tau) = jax.jit(lambda d: jax.lax.scan(body, d, jnp.arange(n)))(d0)
+    assert float(jnp.max(jnp.abs(err))) < 2e-3
+    assert float(jnp.max(jnp.abs(tau))) > 0.1  # the controller did work (the arm moved against gravity)
+    assert np.all(np.abs(np.asarray(tau)) <= np.asarray(tau_max) + 1e-12)
