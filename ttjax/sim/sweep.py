@@ -1,0 +1,631 @@
+"""Monte Carlo sweeps of the closed loop: validated TOML configs, chunked resumable runs, summaries, plots.
+
+Config (TOML; every key optional, unknown keys are errors naming the key)::
+
+    [sweep]
+    name = "default"         # label in outputs
+    mode = "grid"            # "grid": product of the axes; "random": `samples` draws, one value per axis
+    samples = 8              # random mode only: number of conditions
+    trials = 32              # balls per condition (trial i of a seed is the same ball in every condition:
+                             #   common random numbers, as in [K18] Table 2)
+    chunk = 64               # trials per compiled batch and per Parquet file
+    seed = 0                 # seed of the random-mode draws
+    out = "sweep-results/default"
+
+    [sim]                    # static loop settings (ttjax.sim.SimConfig fields except player/replan_rate)
+    kinematic = true
+    duration = 2.2
+
+    [params.sim]             # overrides of ttjax.params for the true physics (e.g. ball.drag = 0.15)
+    [params.model]           # overrides for the physics the estimator and planner assume
+
+    [axes]                   # lists (grid: every combination; random: uniform choice, or {min, max})
+    player = ["plane"]       # names of ttjax.sim.players.get_player
+    replan_rate = [0.0]      # Hz, 0 = plan once
+    estimator = ["true"]
+    gun = ["centre"]         # left | centre | right (SCIENCE.md §1)
+    gun_pos = [[x, y, z]]    # overrides the gun side's mean position (m) / gun_vel its velocity (m/s)
+    gun_pos_std = [0.05]     # m;  gun_vel_std = [0.05] m/s
+    obs_noise = [0.0]        # m;  outlier_prob, dropout_prob in [0, 1];  latency in s (< 1/camera_rate)
+    topspin = [0.0]          # rad/s (3000 rpm ≈ 314);  spin_known = [true]
+    model_drag_factor = [1.0]          # model C_D = factor × true C_D (mismatch)
+    model_table_restitution_factor = [1.0]
+    goal = [[x, y]]          # landing goal on the opponent's court (m); t_land = [0.6] s
+    posture = ["centre"]     # initial posture (SCIENCE.md §3)
+    seed = [0]               # ball seeds: each is a fresh set of `trials` balls
+
+Outputs in ``out``: ``chunk-NNNNN.parquet`` (one per chunk, written to a temporary name and renamed, so a
+file exists only when complete), ``manifest.json`` (config fingerprint, conditions, finished chunks), and
+after the run ``summary.csv`` / ``summary.json`` (return rate per condition with a Wilson 95 % interval) and
+PNG plots. Re-running the same config in the same folder skips finished chunks: a killed sweep resumes
+with nothing lost or duplicated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SweepError", "SweepConfig", "load_sweep", "parse_sweep", "plan_chunks", "run_sweep", "summarize", "wilson"]
+
+
+class SweepError(ValueError):
+    """An invalid sweep configuration; the message names the key."""
+
+
+_SWEEP_KEYS = {"name": str, "mode": str, "samples": int, "trials": int, "chunk": int, "seed": int, "out": str}
+_SIM_KEYS = {
+    "kinematic": bool,
+    "contacts": bool,
+    "dt": float,
+    "duration": float,
+    "camera_rate": float,
+    "n_obs_start": int,
+    "check_rate": float,
+    "min_hit_time": float,
+    "kp": float,
+    "kd": float,
+}
+_STATIC_AXES = ("player", "replan_rate", "estimator")
+
+
+def _check_number(key, v, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+        raise SweepError(f"{key}: expected {'an integer' if integer else 'a number'}, got {v!r}")
+    if not math.isfinite(v):
+        raise SweepError(f"{key}: must be finite, got {v}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise SweepError(f"{key}: must be {'>' if lo_open else '>='} {lo}, got {v}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise SweepError(f"{key}: must be {'<' if hi_open else '<='} {hi}, got {v}")
+    return v
+
+
+def _vec(n):
+    def check(key, v):
+        if not isinstance(v, list) or len(v) != n:
+            raise SweepError(f"{key}: expected a list of {n} numbers, got {v!r}")
+        return tuple(float(_check_number(f"{key}[{i}]", x)) for i, x in enumerate(v))
+
+    return check
+
+
+def _choice(options):
+    def check(key, v):
+        if v not in options:
+            raise SweepError(f"{key}: expected one of {', '.join(map(str, options))}, got {v!r}")
+        return v
+
+    return check
+
+
+def _player(key, v):
+    from ttjax.sim.players import player_names
+
+    if not isinstance(v, str) or v not in player_names():
+        raise SweepError(f"{key}: unknown player {v!r} (expected one of {', '.join(player_names())})")
+    return v
+
+
+def _boolean(key, v):
+    if not isinstance(v, bool):
+        raise SweepError(f"{key}: expected true or false, got {v!r}")
+    return v
+
+
+def _num(**kw):
+    return lambda key, v: float(_check_number(key, v, **kw))
+
+
+def _goal(key, v):
+    if not isinstance(v, list) or len(v) not in (2, 3):
+        raise SweepError(f"{key}: expected [x, y] (or [x, y, z]) in m, got {v!r}")
+    return tuple(float(_check_number(f"{key}[{i}]", x)) for i, x in enumerate(v))
+
+
+AXES: dict[str, tuple[Callable, Any]] = {
+    "player": (_player, "plane"),
+    "replan_rate": (_num(lo=0.0, hi=500.0), 0.0),
+    "estimator": (_choice(("true", "ekf")), "true"),
+    "gun": (_choice(("left", "centre", "right")), "centre"),
+    "gun_pos": (_vec(3), None),
+    "gun_vel": (_vec(3), None),
+    "gun_pos_std": (_num(lo=0.0), 0.05),
+    "gun_vel_std": (_num(lo=0.0), 0.05),
+    "obs_noise": (_num(lo=0.0), 0.0),
+    "outlier_prob": (_num(lo=0.0, hi=1.0), 0.0),
+    "dropout_prob": (_num(lo=0.0, hi=1.0, hi_open=True), 0.0),
+    "latency": (_num(lo=0.0), 0.0),
+    "topspin": (_num(), 0.0),
+    "spin_known": (_boolean, True),
+    "model_drag_factor": (_num(lo=0.0), 1.0),
+    "model_table_restitution_factor": (_num(lo=0.0, lo_open=True), 1.0),
+    "goal": (_goal, None),
+    "t_land": (_num(lo=0.05), 0.6),
+    "posture": (_choice(("left", "centre", "right")), "centre"),
+    "seed": (lambda k, v: int(_check_number(k, v, lo=0, integer=True)), 0),
+}
+"""Sweep axes: validator and default value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """A validated sweep: settings, static loop settings, params overrides and the list of conditions."""
+
+    name: str
+    mode: str
+    trials: int
+    chunk: int
+    seed: int
+    out: str
+    sim: dict
+    params_sim: dict
+    params_model: dict
+    conditions: tuple[dict, ...]
+    fingerprint: str
+
+
+def _check_table(section: str, data: Any, known) -> dict:
+    if not isinstance(data, dict):
+        raise SweepError(f"{section}: expected a table, got {type(data).__name__}")
+    for k in data:
+        if k not in known:
+            raise SweepError(f"{section}.{k}: unknown key (known: {', '.join(known)})")
+    return data
+
+
+def _axis_values(key: str, spec: Any, mode: str) -> list | dict:
+    check = AXES[key][0]
+    name = f"axes.{key}"
+    if mode == "random" and isinstance(spec, dict):
+        _check_table(name, spec, ("min", "max"))
+        if "min" not in spec or "max" not in spec:
+            raise SweepError(f"{name}: a range needs both min and max")
+        lo, hi = check(f"{name}.min", spec["min"]), check(f"{name}.max", spec["max"])
+        if not isinstance(lo, float) or lo > hi:
+            raise SweepError(f"{name}: expected numeric min <= max, got {spec}")
+        return {"min": lo, "max": hi}
+    if not isinstance(spec, list) or not spec:
+        raise SweepError(f"{name}: expected a non-empty list of values, got {spec!r}")
+    return [check(f"{name}[{i}]", v) for i, v in enumerate(spec)]
+
+
+def parse_sweep(data: dict) -> SweepConfig:
+    """Validate a sweep config mapping (the parsed TOML); raise ``SweepError`` naming the bad key."""
+    from ttjax.params import ParamsError, params_from_dict
+    from ttjax.sim.config import SimConfig
+
+    _check_table("config", data, ("sweep", "sim", "params", "axes"))
+    sw = _check_table("sweep", data.get("sweep", {}), tuple(_SWEEP_KEYS))
+    for k, typ in _SWEEP_KEYS.items():
+        if k in sw and (not isinstance(sw[k], typ) or isinstance(sw[k], bool)):
+            raise SweepError(f"sweep.{k}: expected {typ.__name__}, got {sw[k]!r}")
+    mode = _choice(("grid", "random"))("sweep.mode", sw.get("mode", "grid"))
+    trials = int(_check_number("sweep.trials", sw.get("trials", 32), lo=1, integer=True))
+    chunk = int(_check_number("sweep.chunk", sw.get("chunk", 64), lo=1, integer=True))
+    samples = int(_check_number("sweep.samples", sw.get("samples", 8), lo=1, integer=True))
+    seed = int(_check_number("sweep.seed", sw.get("seed", 0), lo=0, integer=True))
+
+    simd = _check_table("sim", data.get("sim", {}), tuple(_SIM_KEYS))
+    for k, v in simd.items():
+        typ = _SIM_KEYS[k]
+        if typ is bool:
+            _boolean(f"sim.{k}", v)
+        else:
+            _check_number(f"sim.{k}", v, integer=typ is int)
+    try:
+        base = SimConfig(**simd)
+        base.validate()
+    except (TypeError, ValueError) as e:
+        raise SweepError(f"sim.{e}") from None
+
+    pr = _check_table("params", data.get("params", {}), ("sim", "model"))
+    try:
+        params_from_dict(pr.get("sim", {}))
+        params_from_dict(pr.get("model", {}))
+    except ParamsError as e:
+        raise SweepError(f"params: {e}") from None
+
+    ax = _check_table("axes", data.get("axes", {}), tuple(AXES))
+    values = {k: _axis_values(k, v, mode) for k, v in ax.items()}
+    if mode == "grid":
+        keys = list(values)
+        combos = [dict(zip(keys, c, strict=True)) for c in itertools.product(*(values[k] for k in keys))]
+    else:
+        rng = np.random.default_rng(seed)
+        combos = []
+        for _ in range(samples):
+            c = {}
+            for k, v in values.items():
+                c[k] = float(rng.uniform(v["min"], v["max"])) if isinstance(v, dict) else v[rng.integers(len(v))]
+            combos.append(c)
+    conditions = []
+    for c in combos:
+        full = {k: c.get(k, default) for k, (_, default) in AXES.items()}
+        if full["latency"] * base.camera_rate >= 1.0:
+            raise SweepError(
+                f"axes.latency: must be below one camera period (1/{base.camera_rate} s), got {full['latency']}"
+            )
+        if full["replan_rate"] > 0 and full["replan_rate"] * base.dt > 1.0:
+            raise SweepError(f"axes.replan_rate: at most one plan per tick, got {full['replan_rate']} Hz")
+        conditions.append(full)
+    text = json.dumps({"data": data}, sort_keys=True, default=str)
+    return SweepConfig(
+        name=str(sw.get("name", "sweep")),
+        mode=mode,
+        trials=trials,
+        chunk=chunk,
+        seed=seed,
+        out=str(sw.get("out", f"sweep-results/{sw.get('name', 'sweep')}")),
+        sim=dict(simd),
+        params_sim=dict(pr.get("sim", {})),
+        params_model=dict(pr.get("model", {})),
+        conditions=tuple(conditions),
+        fingerprint=hashlib.sha256(text.encode()).hexdigest()[:16],
+    )
+
+
+def load_sweep(path: str | Path | None = None) -> SweepConfig:
+    """Read and validate a sweep TOML (the packaged ``ttjax/data/default_sweep.toml`` when None)."""
+    if path is None:
+        path = Path(__file__).resolve().parents[1] / "data" / "default_sweep.toml"
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read ({e.strerror})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{path}: not valid TOML: {e}") from None
+    return parse_sweep(data)
+
+
+# Running ------------------------------------------------------------------------------------------------
+
+
+def plan_chunks(cfg: SweepConfig) -> list[dict]:
+    """Chunks of (condition, trial) pairs; each chunk shares the static settings (one compiled program)."""
+    groups: dict[tuple, list[tuple[int, int]]] = {}
+    for ci, c in enumerate(cfg.conditions):
+        key = tuple(c[k] for k in _STATIC_AXES)
+        groups.setdefault(key, []).extend((ci, i) for i in range(cfg.trials))
+    chunks = []
+    for key, items in groups.items():
+        for s in range(0, len(items), cfg.chunk):
+            chunks.append({"static": dict(zip(_STATIC_AXES, key, strict=True)), "items": items[s : s + cfg.chunk]})
+    return chunks
+
+
+def _conditions_for(cfg: SweepConfig, cond: dict, dtype):
+    from ttjax.params import params_from_dict
+    from ttjax.sim.config import make_conditions
+
+    sim_p = params_from_dict(cfg.params_sim)
+    model_p = params_from_dict(cfg.params_model)
+    model_p = dataclasses.replace(
+        model_p,
+        ball=dataclasses.replace(
+            model_p.ball,
+            drag=model_p.ball.drag * cond["model_drag_factor"],
+            table_restitution=min(1.0, model_p.ball.table_restitution * cond["model_table_restitution_factor"]),
+        ),
+    )
+    goal = cond["goal"]
+    if goal is not None and len(goal) == 2:
+        goal = (goal[0], goal[1], model_p.table.z + model_p.ball.ball_radius)
+    return make_conditions(
+        gun=cond["gun"],
+        gun_pos=cond["gun_pos"],
+        gun_vel=cond["gun_vel"],
+        gun_pos_std=cond["gun_pos_std"],
+        gun_vel_std=cond["gun_vel_std"],
+        topspin=cond["topspin"],
+        spin_known=cond["spin_known"],
+        obs_noise=cond["obs_noise"],
+        outlier_prob=cond["outlier_prob"],
+        dropout_prob=cond["dropout_prob"],
+        latency=cond["latency"],
+        posture=cond["posture"],
+        goal=goal,
+        t_land=cond["t_land"],
+        sim=sim_p,
+        model=model_p,
+        dtype=dtype,
+    )
+
+
+def _label(cond: dict) -> str:
+    parts = []
+    for k, (_, default) in AXES.items():
+        if k in ("player", "seed"):
+            continue
+        if cond[k] != default:
+            parts.append(f"{k}={cond[k]}")
+    return ", ".join(parts) or "default"
+
+
+def _rows(cfg: SweepConfig, chunk_id: int, items, result) -> dict[str, list]:
+    from ttjax.sim.outcome import outcome_name
+
+    r = {k: np.asarray(v) for k, v in result._asdict().items()}
+    n = len(items)
+    cols: dict[str, Any] = {
+        "chunk": [chunk_id] * n,
+        "condition": [c for c, _ in items],
+        "trial": [i for _, i in items],
+        "label": [_label(cfg.conditions[c]) for c, _ in items],
+    }
+    for k in AXES:
+        vals = [cfg.conditions[c][k] for c, _ in items]
+        cols[k] = [json.dumps(v) if isinstance(v, (tuple, list)) or v is None else v for v in vals]
+    cols["outcome"] = r["outcome"][:n].astype(np.int32)
+    cols["outcome_name"] = [outcome_name(o) for o in r["outcome"][:n]]
+    for k in ("valid", "hit", "limit_violation"):
+        cols[k] = r[k][:n].astype(bool)
+    for k in ("hit_time", "hit_offset", "min_distance", "first_plan_time", "plan_T"):
+        cols[k] = r[k][:n].astype(float)
+    for k in ("n_replans", "n_plan_calls", "n_obs", "plan_status"):
+        cols[k] = r[k][:n].astype(np.int32)
+    for j, ax in enumerate("xyz"):
+        cols[f"landing_{ax}"] = r["landing"][:n, j]
+        cols[f"init_pos_{ax}"] = r["init_pos"][:n, j]
+        cols[f"init_vel_{ax}"] = r["init_vel"][:n, j]
+    for j in range(7):
+        cols[f"peak_qd_{j + 1}"] = r["peak_qd"][:n, j]
+        cols[f"peak_tau_{j + 1}"] = r["peak_tau"][:n, j]
+    return cols
+
+
+def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _manifest(out: Path, cfg: SweepConfig, chunks: list[dict], done: dict) -> None:
+    body = {
+        "name": cfg.name,
+        "fingerprint": cfg.fingerprint,
+        "n_chunks": len(chunks),
+        "trials_per_condition": cfg.trials,
+        "conditions": [dict(c) for c in cfg.conditions],
+        "done": done,
+    }
+    _write_atomic(out / "manifest.json", lambda p: p.write_text(json.dumps(body, indent=1, default=list) + "\n"))
+
+
+def run_sweep(
+    cfg: SweepConfig,
+    out: str | Path | None = None,
+    *,
+    progress: bool = True,
+    stop_after: int | None = None,
+    plots: bool = True,
+) -> Path:
+    """Run (or resume) a sweep; returns the output folder.
+
+    ``stop_after``: stop after writing that many new chunks (used to test resumption). A folder holding a
+    manifest of a *different* config is refused (``SweepError``).
+    """
+    import jax
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ttjax.sim import batch_conditions, trial_keys
+    from ttjax.sim.config import SimConfig
+    from ttjax.sim.loop import make_env, make_simulator
+
+    out = Path(cfg.out if out is None else out)
+    out.mkdir(parents=True, exist_ok=True)
+    man = out / "manifest.json"
+    done: dict[str, dict] = {}
+    if man.exists():
+        old = json.loads(man.read_text())
+        if old.get("fingerprint") != cfg.fingerprint:
+            raise SweepError(f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}); use a new --out")
+        done = old.get("done", {})
+    chunks = plan_chunks(cfg)
+    # A chunk counts as done only if its file exists (the manifest is written after the rename).
+    done = {k: v for k, v in done.items() if (out / v["file"]).exists()}
+    _manifest(out, cfg, chunks, done)
+    todo = [k for k in range(len(chunks)) if str(k) not in done]
+    dtype = jax.numpy.result_type(float)
+    simulators: dict = {}
+    env_cache: dict = {}
+    written = 0
+
+    def work(task_advance):
+        nonlocal written
+        for k in todo:
+            if stop_after is not None and written >= stop_after:
+                return
+            ch = chunks[k]
+            st = ch["static"]
+            scfg = SimConfig(player=st["player"], replan_rate=st["replan_rate"], estimator=st["estimator"], **cfg.sim)
+            skey = (scfg,)
+            if skey not in simulators:
+                simulators.clear()
+                if scfg.kinematic not in env_cache:
+                    env_cache[scfg.kinematic] = make_env(scfg)
+                simulators[skey] = make_simulator(scfg, env_cache[scfg.kinematic])
+            items = ch["items"]
+            pad = items + [items[-1]] * (cfg.chunk - len(items))
+            conds = batch_conditions([_conditions_for(cfg, cfg.conditions[c], dtype) for c, _ in pad])
+            keys = jax.numpy.stack([trial_keys(cfg.conditions[c]["seed"], 1, start=i)[0] for c, i in pad])
+            result, _ = simulators[skey](keys, conds)
+            table = pa.table(_rows(cfg, k, items, result))
+            name = f"chunk-{k:05d}.parquet"
+            _write_atomic(out / name, lambda p, t=table: pq.write_table(t, p))
+            done[str(k)] = {"file": name, "rows": len(items)}
+            _manifest(out, cfg, chunks, done)
+            written += 1
+            task_advance()
+
+    if progress:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(TextColumn(f"sweep {cfg.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
+            task = bar.add_task("chunks", total=len(chunks), completed=len(chunks) - len(todo))
+            work(lambda: bar.advance(task))
+    else:
+        work(lambda: None)
+    if len(done) == len(chunks):
+        summarize(out, plots=plots)
+    return out
+
+
+# Summaries ---------------------------------------------------------------------------------------------
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (95 % by default)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def read_results(out: str | Path):
+    """All finished chunks of a sweep folder as one pyarrow Table (in chunk order)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    done = json.loads((out / "manifest.json").read_text())["done"]
+    tables = [pq.read_table(out / done[k]["file"]) for k in sorted(done, key=int)]
+    return pa.concat_tables(tables)
+
+
+def summarize(out: str | Path, plots: bool = True) -> list[dict]:
+    """Write ``summary.csv`` / ``summary.json`` (and PNG plots) for a sweep folder; return the rows."""
+    import csv
+
+    from ttjax.sim.outcome import Outcome
+
+    out = Path(out)
+    t = read_results(out).to_pydict()
+    conds: dict[int, list[int]] = {}
+    for i, c in enumerate(t["condition"]):
+        conds.setdefault(c, []).append(i)
+    rows = []
+    for c in sorted(conds):
+        idx = conds[c]
+        oc = [t["outcome"][i] for i in idx]
+        n = len(idx)
+        ret = sum(o == Outcome.RETURNED for o in oc)
+        valid = sum(o != Outcome.INVALID for o in oc)
+        hits = sum(t["hit"][i] for i in idx)
+        offs = [t["hit_offset"][i] for i in idx if t["hit"][i]]
+        lo, hi = wilson(ret, n)
+        row = {
+            "condition": c,
+            "player": t["player"][idx[0]],
+            "label": t["label"][idx[0]],
+            "seed": t["seed"][idx[0]],
+            "trials": n,
+            "valid": valid,
+            "hit": hits,
+            "returned": ret,
+            "net": sum(o == Outcome.NET for o in oc),
+            "out": sum(o == Outcome.OUT for o in oc),
+            "missed": sum(o == Outcome.MISSED for o in oc),
+            "return_rate": ret / n,
+            "return_rate_lo": lo,
+            "return_rate_hi": hi,
+            "return_rate_of_valid": ret / valid if valid else float("nan"),
+            "mean_hit_offset": float(np.mean(offs)) if offs else float("nan"),
+            "mean_replans": float(np.mean([t["n_replans"][i] for i in idx])),
+            "limit_violations": sum(t["limit_violation"][i] for i in idx),
+        }
+        rows.append(row)
+    with (out / "summary.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(rows, indent=1) + "\n")
+    if plots:
+        _plots(out, t, rows)
+    return rows
+
+
+def _plots(out: Path, t: dict, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ttjax.params import TableParams
+
+    # Return rate per player and condition ([K18] Fig. 11 style).
+    labels = sorted({r["label"] for r in rows})
+    players = sorted({r["player"] for r in rows})
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(labels) * len(players)), 4))
+    width = 0.8 / max(1, len(players))
+    for j, p in enumerate(players):
+        for i, lab in enumerate(labels):
+            sel = [r for r in rows if r["player"] == p and r["label"] == lab]
+            if not sel:
+                continue
+            k = sum(r["returned"] for r in sel)
+            n = sum(r["trials"] for r in sel)
+            lo, hi = wilson(k, n)
+            rate = k / n
+            ax.bar(i + j * width, rate, width, color=f"C{j}", label=p if i == 0 else None)
+            ax.errorbar(i + j * width, rate, yerr=[[rate - lo], [hi - rate]], color="k", capsize=3)
+    ax.set_xticks([i + 0.4 - width / 2 for i in range(len(labels))], labels, rotation=20, ha="right", fontsize=7)
+    ax.set_ylabel("return rate")
+    ax.set_ylim(0, 1)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "return_rates.png", dpi=120)
+    plt.close(fig)
+
+    # Landing points on the table ([K18] Fig. 12 style).
+    tab = TableParams()
+    fig, ax = plt.subplots(figsize=(4, 6))
+    ax.add_patch(
+        plt.Rectangle((tab.x_center - tab.width / 2, tab.y_far), tab.width, tab.length, fc="#1f4e79", alpha=0.3)
+    )
+    ax.plot(
+        [tab.x_center - tab.width / 2 - tab.net_overhang, tab.x_center + tab.width / 2 + tab.net_overhang],
+        [tab.y_net] * 2,
+        "k-",
+        lw=2,
+    )
+    for j, p in enumerate(players):
+        sel = [i for i, pl in enumerate(t["player"]) if pl == p and t["hit"][i]]
+        x = np.array([t["landing_x"][i] for i in sel], float)
+        y = np.array([t["landing_y"][i] for i in sel], float)
+        ax.scatter(x, y, s=6, color=f"C{j}", label=p)
+    ax.set_aspect("equal")
+    ax.set_xlim(-1.5, 1.5)
+    ax.set_ylim(tab.y_far - 0.8, tab.y_edge + 0.5)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "landing_points.png", dpi=120)
+    plt.close(fig)
+
+    # Planner activity (solver wall time is not observable inside a compiled rollout).
+    fig, ax = plt.subplots(figsize=(5, 3))
+    for j, p in enumerate(players):
+        vals = [t["n_plan_calls"][i] for i, pl in enumerate(t["player"]) if pl == p]
+        ax.hist(vals, bins=20, alpha=0.5, color=f"C{j}", label=p)
+    ax.set_xlabel("planner calls per trial")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "plan_calls.png", dpi=120)
+    plt.close(fig)
