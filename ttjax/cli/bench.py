@@ -25,3 +25,21 @@ def bench_ball(
     from ttjax.bench import ball
 
     ball.run(out=out, batches=[int(b) for b in batches.split(",")], horizon=horizon, dt=dt, repeats=repeats)
+
+
+@bench_app.command("sim")
+def bench_sim(
+    out: Path = _OUT,
+    batches: str = typer.Option("256,1024,4096,16384,65536", help="Comma-separated batch sizes (trials)."),
+    steps: int = typer.Option(50, help="Control ticks (2 ms) timed per batch."),
+    player: str = typer.Option("plane", help="Player of the closed loop (see ttjax.sim.players)."),
+    kinematic: bool = typer.Option(False, "--kinematic/--mjx", help="Perfect tracking instead of MJX stepping."),
+    x64: bool = typer.Option(False, "--x64/--x32", help="Benchmark in float64 or float32."),
+    repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
+) -> None:
+    """Closed-loop trials per minute and env-steps per second per batch size, with bare vmap(mjx.step)."""
+    configure_jax(x64)
+    from ttjax.bench import sim
+
+    sim.run(out=out, batches=[int(b) for b in batches.split(",")], steps=steps, player=player,
+            kinematic=kinematic, repeats=repeats)

@@ -1,0 +1,84 @@
+"""`ttjax bench sim`: closed-loop trials per minute and env-steps per second, against bare ``vmap(mjx.step)``.
+
+For each batch size B the closed loop (MJX arm under computed torque, or ``--kinematic``) runs ``steps``
+ticks of B trials; one env-step is one 2 ms tick of one trial. The bare figure steps the same scene with
+``vmap(mjx.step)`` in a ``lax.scan`` of the same length and batch, zero controls. Trials per minute scale
+the measured tick rate to a full trial of ``SimConfig.duration``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from ttjax.bench.common import compile_time, median_time, report
+
+
+def _bare(env, batch: int, steps: int):
+    from mujoco import mjx
+
+    d0 = mjx.make_data(env.model)
+    ds = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), d0)
+    vstep = jax.vmap(lambda d: mjx.step(env.model, d))
+
+    def run(ds):
+        return jax.lax.scan(lambda d, _: (vstep(d), None), ds, None, length=steps)[0].qpos
+
+    return run, ds
+
+
+def run(
+    out: Path,
+    batches: list[int],
+    steps: int = 50,
+    player: str = "plane",
+    kinematic: bool = False,
+    repeats: int = 3,
+) -> Path:
+    from ttjax import sim
+    from ttjax.sim.loop import make_env, rollout
+
+    cfg = sim.SimConfig(player=player, kinematic=kinematic, replan_rate=25.0)
+    cfg.validate()
+    env = make_env(cfg)
+    env_mjx = env if not kinematic else make_env(sim.SimConfig(kinematic=False))
+    rows, records = [], []
+    for b in batches:
+        conds = sim.batch_conditions([sim.make_conditions(gun=g) for g in ("left", "centre", "right")] * ((b + 2) // 3))
+        conds = jax.tree_util.tree_map(lambda x, b=b: x[:b], conds)
+        keys = sim.trial_keys(0, b)
+        loop = lambda k, c: rollout(k, c, cfg, env, n_ticks=steps)[1].outcome
+        fn, t_compile = compile_time(loop, keys, conds)
+        t_loop, _ = median_time(fn, keys, conds, repeats=repeats)
+        bare, ds = _bare(env_mjx, b, steps)
+        fb, t_compile_bare = compile_time(bare, ds)
+        t_bare, _ = median_time(fb, ds, repeats=repeats)
+        sps = b * steps / t_loop
+        tpm = sps / cfg.n_ticks * 60.0
+        bare_sps = b * steps / t_bare
+        rows.append((b, steps, t_compile, t_loop, sps, tpm, bare_sps, sps / bare_sps))
+        records.append(
+            dict(
+                batch=b,
+                steps=steps,
+                compile_s=t_compile,
+                loop_s=t_loop,
+                env_steps_per_s=sps,
+                trials_per_min=tpm,
+                bare_compile_s=t_compile_bare,
+                bare_s=t_bare,
+                bare_env_steps_per_s=bare_sps,
+            )
+        )
+    cols = ["batch", "steps", "compile s", "loop s", "env-steps/s", "trials/min", "bare mjx steps/s", "loop/bare"]
+    rec = {
+        "player": player,
+        "kinematic": kinematic,
+        "trial_ticks": cfg.n_ticks,
+        "results": records,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    return report("sim", cols, rows, rec, out)
