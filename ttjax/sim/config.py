@@ -57,8 +57,8 @@ class SimConfig:
       player: "vhp" | "focused" | "defensive" (``ttjax.planner``), a built-in of ``ttjax.sim.players``
         ("plane": a simple virtual-hitting-plane player from ttjax's IK and targets; "hold": never moves),
         or a hashable callable with the ``ttjax.sim.players.PlayerFn`` signature.
-      estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics)
-        or "ekf" (``ttjax.filter``, when available).
+      estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics);
+        "ekf" (``ttjax.filter``) is reserved and currently rejected by ``validate``.
       kinematic: True replaces MJX stepping by perfect tracking (q from the plan); torques are then not
         computed (NaN). False steps the arm with ``mjx.step`` under the computed-torque controller.
       contacts: keep MuJoCo's arm–table contacts in the MJX model (off by default: the arm never reaches
@@ -101,6 +101,8 @@ class SimConfig:
         """Raise ValueError naming the field of an impossible value."""
         if self.estimator not in ("true", "ekf"):
             raise ValueError(f"estimator: expected 'true' or 'ekf', got {self.estimator!r}")
+        if self.estimator == "ekf":
+            raise ValueError("estimator: 'ekf' is not wired into the closed loop yet; use 'true'")
         for name in ("dt", "duration", "camera_rate", "check_rate", "kp", "kd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")

@@ -200,6 +200,13 @@ def _axis_values(key: str, spec: Any, mode: str) -> list | dict:
     return [check(f"{name}[{i}]", v) for i, v in enumerate(spec)]
 
 
+def ax_estimators(data: dict) -> list:
+    """The estimator values a config asks for (checked against the loop's support before running)."""
+    axes = data.get("axes", {})
+    values = axes.get("estimator", ["true"]) if isinstance(axes, dict) else ["true"]
+    return [v for v in values if v in ("true", "ekf")] if isinstance(values, list) else []
+
+
 def parse_sweep(data: dict) -> SweepConfig:
     """Validate a sweep config mapping (the parsed TOML); raise ``SweepError`` naming the bad key."""
     from ttjax.params import ParamsError, params_from_dict
@@ -226,8 +233,10 @@ def parse_sweep(data: dict) -> SweepConfig:
     try:
         base = SimConfig(**simd)
         base.validate()
+        for est in ax_estimators(data):
+            dataclasses.replace(base, estimator=est).validate()
     except (TypeError, ValueError) as e:
-        raise SweepError(f"sim.{e}") from None
+        raise SweepError(f"axes.{e}" if str(e).startswith("estimator") else f"sim.{e}") from None
 
     pr = _check_table("params", data.get("params", {}), ("sim", "model"))
     try:
