@@ -71,14 +71,15 @@ def test_resume_after_kill_matches_uninterrupted(tmp_path):
     cfg = parse_sweep(TINY)
     n_chunks = len(plan_chunks(cfg))
     assert n_chunks == 6  # 4 conditions x 3 trials in chunks of 2
-    full = run_sweep(cfg, tmp_path / "full", progress=False, plots=False)
+    cache: dict = {}  # one compiled simulator for the three runs
+    full = run_sweep(cfg, tmp_path / "full", progress=False, plots=False, cache=cache)
     part = tmp_path / "part"
-    run_sweep(cfg, part, progress=False, plots=False, stop_after=2)
+    run_sweep(cfg, part, progress=False, plots=False, stop_after=2, cache=cache)
     assert len(json.loads((part / "manifest.json").read_text())["done"]) == 2
     assert not (part / "summary.csv").exists()
     # A half-written chunk left behind by the kill must not count.
     (part / ".chunk-00002.parquet.tmp-1").write_bytes(b"garbage")
-    run_sweep(cfg, part, progress=False, plots=False)
+    run_sweep(cfg, part, progress=False, plots=False, cache=cache)
     a, b = read_results(full).to_pydict(), read_results(part).to_pydict()
     assert len(a["trial"]) == 12 == len(set(zip(a["condition"], a["trial"], strict=True)))
     assert a.keys() == b.keys()

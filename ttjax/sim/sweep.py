@@ -419,11 +419,13 @@ def run_sweep(
     progress: bool = True,
     stop_after: int | None = None,
     plots: bool = True,
+    cache: dict | None = None,
 ) -> Path:
     """Run (or resume) a sweep; returns the output folder.
 
     ``stop_after``: stop after writing that many new chunks (used to test resumption). A folder holding a
-    manifest of a *different* config is refused (``SweepError``).
+    manifest of a *different* config is refused (``SweepError``). ``cache``: a caller-owned dict in which
+    compiled simulators are kept across calls (e.g. a resumed run in the same process).
     """
     import jax
     import pyarrow as pa
@@ -448,8 +450,9 @@ def run_sweep(
     _manifest(out, cfg, chunks, done)
     todo = [k for k in range(len(chunks)) if str(k) not in done]
     dtype = jax.numpy.result_type(float)
-    simulators: dict = {}
-    env_cache: dict = {}
+    cache = {} if cache is None else cache
+    simulators: dict = cache.setdefault("simulators", {})
+    env_cache: dict = cache.setdefault("envs", {})
     written = 0
 
     def work(task_advance):
