@@ -1,0 +1,515 @@
+"""Batched constrained optimisation of small problems: the engine of the ttjax planners.
+
+    minimise f(x, args)  subject to  c_eq(x, args) = 0,  c_in(x, args) ≤ 0,  lower ≤ x ≤ upper
+
+for x of a dozen or two variables and a few dozen constraints, e.g. the Focused Player's (q_f, q̇_f, T)
+with the racket equalities and the joint-limit inequalities of [K18] (30–35, 38–40). One call solves one
+problem with a fixed iteration budget; ``jax.vmap`` over it solves thousands of balls, each with its own
+status, and no NaN ever leaves the solver.
+
+Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-region Newton inner solver.
+
+* The general constraints go into
+      L_A(x) = f + λᵀc_eq + ρ/2 ‖c_eq‖² + 1/(2ρ) Σ (max(0, μ + ρ c_in)² − μ²),
+  the shifted-penalty form of the inequalities, which is C¹ with a piecewise-smooth Hessian.
+  Simple bounds stay in the subproblem (as in LANCELOT / ALGENCAN) and are enforced by projection, so every
+  iterate lies in the box: the objective is never evaluated outside its domain (T > 0, say).
+* Each iteration takes one Levenberg–Marquardt-damped Newton step on L_A, using its exact Hessian
+  ∇²f + Σ wᵢ∇²cᵢ + ρ J_eqᵀJ_eq + ρ J_actᵀJ_act (forward-over-reverse autodiff: for n ≈ 15 it costs about
+  n gradients and is one batched pass), restricted to the variables not held at a bound (projected
+  Newton), solved by one Cholesky factorisation. The damping ν is a trust-region radius in disguise:
+  steps are accepted on the ratio of actual to predicted decrease of L_A and ν follows Nielsen's update,
+  so indefinite Hessians far from the solution, non-finite trial points and over-long steps are all just
+  rejected steps. Near the solution ν → 0 and the steps are Newton steps (quadratic convergence).
+* The multipliers are updated (λ ← λ + ρ c_eq, μ ← max(0, μ + ρ c_in)) as soon as the inner stationarity
+  has dropped by ``inner_rtol`` since the last update, or after ``max_inner`` steps; the penalty grows by
+  ``penalty_growth`` when the constraint violation did not shrink by ``feasibility_decrease``. The update
+  is folded into the next step (the constraint-curvature part of the Hessian is one step old there), so
+  every iteration costs exactly one derivative evaluation and one n × n factorisation.
+
+Why this and not SQP or an interior-point method: the cost of an iteration is fixed and small (no QP
+subproblem, no active-set changes, no (n + m)-sized KKT system with inertia correction), nonconvex and
+temporarily infeasible problems are handled by the penalty, the multipliers make an exact warm start for
+the next re-plan of the same ball (online corrections at 25–50 Hz), and the same code runs per ball under
+``vmap`` on a GPU. Exact Hessians keep the iteration count low (≈ 10–30 for the strike problems), which is
+what the latency budget depends on.
+
+Loop: ``lax.while_loop`` with a per-problem ``done`` flag. Alone (the single-ball latency case) it stops as
+soon as the problem converges; under ``vmap`` JAX runs it until every element is done, freezing the finished
+ones, so a batch costs what its slowest element costs — never more than a ``fori_loop`` over the budget.
+
+Status per problem (``Status``): CONVERGED (KKT conditions within tolerance), MAX_ITERATIONS (budget spent,
+constraints met), INFEASIBLE (budget spent, violation above ``feasibility_tol``), INVALID (non-finite x0,
+multipliers, NaN in args, non-finite objective or derivatives at x0, or ``valid=False`` from the caller:
+nothing is iterated and the finite part of the input is returned).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Callable
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.typing import ArrayLike
+
+__all__ = ["Status", "SolverConfig", "Multipliers", "Solution", "solve"]
+
+Objective = Callable[[jax.Array, Any], jax.Array]
+Constraint = Callable[[jax.Array, Any], jax.Array]
+
+
+class Status(enum.IntEnum):
+    """Outcome of one solve. Stable integer codes (they are stored in result files)."""
+
+    CONVERGED = 0  # first-order optimality and feasibility within tolerance
+    MAX_ITERATIONS = 1  # iteration budget spent; constraints met within tolerance
+    INFEASIBLE = 2  # iteration budget spent with a constraint violation above tolerance
+    INVALID = 3  # non-finite input, objective or derivatives at x0, or marked invalid by the caller
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=[
+    "max_iterations", "grad_tol", "feasibility_tol", "penalty", "penalty_growth", "penalty_max",
+    "feasibility_decrease", "inner_rtol", "max_inner", "trust_radius", "max_radius", "multiplier_max",
+])  # fmt: skip
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Static solver settings (hashable: a ``jit`` static argument, or a pytree without leaves).
+
+    Tolerances are absolute, in the units of the problem: scale f and the constraints to O(1).
+
+    Attributes:
+      max_iterations: budget of Newton steps (= derivative evaluations = factorisations) per solve.
+      grad_tol: tolerance on ‖∇f + J_eqᵀλ + J_inᵀμ‖∞ (projected on the box).
+      feasibility_tol: tolerance on max |c_eq|, max(0, c_in) and the complementarity |min(−c_in, μ)|.
+      penalty: initial penalty ρ (also the smallest accepted from a warm start).
+      penalty_growth: factor applied to ρ when the violation did not decrease enough.
+      penalty_max: cap on ρ.
+      feasibility_decrease: required ratio of the violation at successive multiplier updates.
+      inner_rtol: update the multipliers once the stationarity of L_A fell by this factor since the last
+        update (a loose inner solve: the multipliers are what is wrong early on).
+      max_inner: update the multipliers after at most this many Newton steps anyway.
+      trust_radius: initial trust-region radius, in the units of x (Euclidean norm).
+      max_radius: largest trust-region radius.
+      multiplier_max: safeguard |λ|, μ ≤ multiplier_max.
+    """
+
+    max_iterations: int = 50
+    grad_tol: float = 1e-6
+    feasibility_tol: float = 1e-6
+    penalty: float = 1.0
+    penalty_growth: float = 10.0
+    penalty_max: float = 1e8
+    feasibility_decrease: float = 0.1
+    inner_rtol: float = 0.1
+    max_inner: int = 6
+    trust_radius: float = 1.0
+    max_radius: float = 1e3
+    multiplier_max: float = 1e10
+
+
+class Multipliers(NamedTuple):
+    """Augmented-Lagrangian state carried from one solve to the next (warm start).
+
+    Attributes:
+      eq: Lagrange multipliers λ of the equalities, (m_eq,).
+      ineq: multipliers μ ≥ 0 of the inequalities, (m_in,).
+      penalty: penalty parameter ρ, ().
+    """
+
+    eq: jax.Array
+    ineq: jax.Array
+    penalty: jax.Array
+
+
+class Solution(NamedTuple):
+    """Result of ``solve`` (for a vmapped solve every leaf gains the batch dimensions).
+
+    Attributes:
+      x: the solution, or the last finite iterate, (n,); always finite and inside the bounds.
+      status: ``Status`` code, int32.
+      cost: f(x, args) (inf if non-finite).
+      eq_violation: max |c_eq(x, args)|.
+      ineq_violation: max(0, max c_in(x, args)).
+      iterations: Newton steps taken, int32.
+      multipliers: ``Multipliers`` at x, to warm-start a later solve.
+    """
+
+    x: jax.Array
+    status: jax.Array
+    cost: jax.Array
+    eq_violation: jax.Array
+    ineq_violation: jax.Array
+    iterations: jax.Array
+    multipliers: Multipliers
+
+
+# Internals ---------------------------------------------------------------------------------------------
+
+
+class _Point(NamedTuple):
+    """Everything known at one point: values, first derivatives and the Lagrangian's Hessian."""
+
+    x: jax.Array  # (n,)
+    f: jax.Array  # ()
+    h: jax.Array  # (m_eq,)
+    g: jax.Array  # (m_in,)
+    df: jax.Array  # (n,)
+    jh: jax.Array  # (m_eq, n)
+    jg: jax.Array  # (m_in, n)
+    hess: jax.Array  # (n, n): ∇²(f + w_eqᵀc_eq + w_inᵀc_in), weights at x with the multipliers then current
+
+
+class _State(NamedTuple):
+    point: _Point
+    lam: jax.Array
+    mu: jax.Array
+    rho: jax.Array
+    radius: jax.Array  # trust-region radius (Euclidean norm in x)
+    stat: jax.Array  # stationarity of L_A at the point, with the current multipliers
+    inner: jax.Array  # Newton steps since the last multiplier update
+    stat_ref: jax.Array  # stationarity right after the last multiplier update
+    viol_ref: jax.Array  # violation measure at the last multiplier update
+    k: jax.Array  # loop iterations; the first only evaluates x0, so Newton steps = k − 1
+    done: jax.Array
+    ok: jax.Array  # False: INVALID
+
+
+def _weights(h, g, lam, mu, rho):
+    """Multipliers after a first-order update at (h, g): λ + ρ c_eq and max(0, μ + ρ c_in)."""
+    return lam + rho * h, jnp.maximum(mu + rho * g, 0.0)
+
+
+def _merit(f, h, g, lam, mu, rho):
+    """The augmented Lagrangian L_A at a point with values (f, h, g)."""
+    shifted = jnp.maximum(mu + rho * g, 0.0)
+    return f + lam @ h + 0.5 * rho * (h @ h) + (shifted @ shifted - mu @ mu) / (2.0 * rho)
+
+
+def _evaluate(fc, x, lam, mu, rho) -> _Point:
+    """Values, Jacobians and the Hessian of f + wᵀc at x, with w the AL weights at x (one jacfwd pass)."""
+
+    def grad_lagrangian(x):
+        (f, h, g), vjp = jax.vjp(fc, x)
+        w_h, w_g = jax.lax.stop_gradient(_weights(h, g, lam, mu, rho))
+        (grad,) = vjp((jnp.ones_like(f), w_h, w_g))
+        out = (grad, f, h, g)
+        return out, out
+
+    (hess, df, jh, jg), (_, f, h, g) = jax.jacfwd(grad_lagrangian, has_aux=True)(x)
+    return _Point(x=x, f=f, h=h, g=g, df=df, jh=jh, jg=jg, hess=0.5 * (hess + hess.T))
+
+
+def _point_finite(p: _Point) -> jax.Array:
+    return jnp.all(jnp.asarray([jnp.all(jnp.isfinite(leaf)) for leaf in p]))
+
+
+def _model(p: _Point, lam, mu, rho):
+    """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p)."""
+    w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
+    grad = p.df + p.jh.T @ w_h + p.jg.T @ w_g
+    active = (mu + rho * p.g > 0.0).astype(p.x.dtype)
+    hess = p.hess + rho * (p.jh.T @ p.jh + (p.jg * active[:, None]).T @ p.jg)
+    return grad, hess
+
+
+def _kkt(p: _Point, grad, lam, mu, rho, lower, upper):
+    """(stationarity, violation, complementarity) of x with the updated multipliers."""
+    _, w_g = _weights(p.h, p.g, lam, mu, rho)
+    stat = jnp.max(jnp.abs(p.x - jnp.clip(p.x - grad, lower, upper)), initial=0.0)
+    viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(p.g, initial=0.0))
+    compl = jnp.max(jnp.abs(jnp.minimum(-p.g, w_g)), initial=0.0)
+    return stat, viol, compl
+
+
+def _args_have_nan(args) -> jax.Array:
+    leaves = [jnp.asarray(a) for a in jax.tree_util.tree_leaves(args)]
+    bad = [jnp.any(jnp.isnan(a)) for a in leaves if jnp.issubdtype(a.dtype, jnp.inexact)]
+    return jnp.any(jnp.asarray(bad)) if bad else jnp.asarray(False)
+
+
+def _trust_region_step(hess, grad, radius, free, iterations: int = 8):
+    """Minimise gᵀp + ½ pᵀHp over ‖p‖ ≤ radius, p = 0 on the held variables (Moré–Sorensen).
+
+    One symmetric eigendecomposition H = QΛQᵀ gives p(ν) = −Q (Λ + ν)⁻¹ Qᵀg for every ν, so the secular
+    equation 1/‖p(ν)‖ = 1/radius is solved by a few scalar Newton steps (started left of the root, where
+    they converge monotonically) without refactorising. Indefinite H: ν > −λ_min; the "hard case" (g ⟂ the
+    lowest eigenvector) is completed along that eigenvector. Returns the step p, (n,).
+    """
+    dtype = grad.dtype
+    both = free[:, None] & free[None, :]
+    h = jnp.where(both, hess, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
+    g = jnp.where(free, grad, 0.0)
+    lam, q = jnp.linalg.eigh(h)
+    c = q.T @ g
+    scale = 1.0 + jnp.max(jnp.abs(lam))
+    tiny = jnp.finfo(dtype).eps * scale
+    nu_lo = jnp.maximum(0.0, -lam[0])
+    # A PD Hessian gets the Newton step if it is short enough; otherwise ν moves right of the pole.
+    nu = jnp.where(lam[0] > tiny, 0.0, nu_lo + tiny)
+
+    def norms(nu):
+        den = jnp.maximum(lam + nu, tiny)
+        return jnp.sum((c / den) ** 2), jnp.sum(c**2 / den**3)
+
+    def newton(_, nu):
+        p2, q2 = norms(nu)
+        pn = jnp.sqrt(p2)
+        nu_next = nu + p2 / jnp.maximum(q2, jnp.finfo(dtype).tiny) * (pn - radius) / radius
+        return jnp.where(pn > radius, jnp.maximum(nu_next, nu), nu)
+
+    nu = lax.fori_loop(0, iterations, newton, nu)
+    den = jnp.maximum(lam + nu, tiny)
+    p = -q @ (c / den)
+    # Hard case: inside the region with an indefinite H — go to the boundary along the lowest curvature.
+    pn2 = p @ p
+    hard = (lam[0] < -tiny) & (pn2 < radius**2)
+    p = p + jnp.where(hard, jnp.sqrt(jnp.maximum(radius**2 - pn2, 0.0)), 0.0) * q[:, 0]
+    return jnp.where(free, p, 0.0)
+
+
+def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
+    """One iteration: maybe update the multipliers, take one projected trust-region Newton step, test KKT.
+
+    The very first iteration (k = 0) only evaluates the starting point (stored in ``state.point.x``), so
+    the derivative code appears once in the compiled loop.
+    """
+    p, lam, mu, rho = state.point, state.lam, state.mu, state.rho
+    first = state.k == 0
+    dtype = p.x.dtype
+    eps = jnp.finfo(dtype).eps
+
+    # Multiplier update, folded into this step.
+    solved = state.stat <= jnp.maximum(config.grad_tol, config.inner_rtol * state.stat_ref)
+    update = (solved | (state.inner >= config.max_inner)) & ~first
+    w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
+    viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(jnp.abs(jnp.maximum(p.g, -mu / rho)), initial=0.0))
+    # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
+    grow = solved & (viol > config.feasibility_decrease * state.viol_ref)
+    lam = jnp.where(update, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), lam)
+    mu = jnp.where(update, jnp.minimum(w_g, config.multiplier_max), mu)
+    rho = jnp.where(update & grow, jnp.minimum(rho * config.penalty_growth, config.penalty_max), rho)
+    viol_ref = jnp.where(update, viol, state.viol_ref)
+    inner = jnp.where(update, 0, state.inner)
+
+    # Projected trust-region Newton step on L_A with the (possibly new) multipliers.
+    grad, hess = _model(p, lam, mu, rho)
+    stat_new, _, _ = _kkt(p, grad, lam, mu, rho, lower, upper)
+    stat_ref = jnp.where(update, stat_new, state.stat_ref)
+    # Projected Newton: variables at a bound are held if the gradient pushes them out. Variables that the
+    # step would carry out of the box are pinned at the bound they hit (or stay, if already there) and the
+    # step is re-solved on the remaining face, so projection does not spoil the Newton step.
+    at_lower, at_upper = p.x <= lower, p.x >= upper
+    held0 = (at_lower & (grad > 0.0)) | (at_upper & (grad < 0.0))
+
+    def solve_on_face(_, carry):  # two passes; a loop so that the code is compiled once
+        held, s_pinned, _, _, _ = carry
+        d = _trust_region_step(hess, grad + hess @ s_pinned, state.radius, ~held)
+        pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
+        s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
+        return held | pinned, s_next, d, held, s_pinned
+
+    zeros = jnp.zeros_like(p.x)
+    _, _, d, held, s_pinned = lax.fori_loop(0, 2, solve_on_face, (held0, zeros, zeros, held0, zeros))
+    d_ok = jnp.all(jnp.isfinite(d)) & jnp.all(jnp.isfinite(s_pinned))
+    s_newton = jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x
+    # Safeguard: the projected Cauchy step (steepest descent, model-optimal length, inside the region).
+    g_free = jnp.where(held0, 0.0, grad)
+    gg, ghg = g_free @ g_free, g_free @ hess @ g_free
+    t_cauchy = state.radius / jnp.maximum(jnp.sqrt(gg), jnp.finfo(dtype).tiny)
+    t_cauchy = jnp.where(ghg > 0.0, jnp.minimum(t_cauchy, gg / jnp.where(ghg > 0.0, ghg, 1.0)), t_cauchy)
+    s_cauchy = jnp.clip(p.x - t_cauchy * g_free, lower, upper) - p.x
+
+    def model_decrease(s):
+        return -(grad @ s + 0.5 * s @ hess @ s)
+
+    use_newton = d_ok & (model_decrease(s_newton) >= 0.5 * model_decrease(s_cauchy))
+    s = jnp.where(use_newton, s_newton, s_cauchy)
+    x_trial = jnp.where(first, p.x, p.x + s)
+    s = x_trial - p.x
+    s_norm = jnp.sqrt(s @ s)
+    predicted = model_decrease(s)
+
+    trial = _evaluate(fc, x_trial, lam, mu, rho)
+    trial_ok = _point_finite(trial)
+    merit = _merit(p.f, p.h, p.g, lam, mu, rho)
+    merit_trial = jnp.where(trial_ok, _merit(trial.f, trial.h, trial.g, lam, mu, rho), jnp.inf)
+    actual = merit - merit_trial
+    ratio = jnp.where(predicted > 0.0, actual / jnp.where(predicted > 0.0, predicted, 1.0), -jnp.inf)
+    noise = 100.0 * eps * (1.0 + jnp.abs(merit))  # below this, decreases are rounding
+    accept = trial_ok & (s_norm > 0.0) & ((ratio > 1e-4) | ((predicted <= noise) & (actual >= -noise)))
+    accept = jnp.where(first, trial_ok, accept)
+    radius = jnp.where(
+        ratio < 0.25,
+        0.25 * jnp.where(s_norm > 0.0, s_norm, state.radius),
+        jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
+    )
+    radius = jnp.where(first | ((predicted <= noise) & accept), state.radius, radius)
+    radius = jnp.clip(radius, eps * (1.0 + jnp.max(jnp.abs(p.x))), config.max_radius)
+    point = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial, p)
+
+    grad, _ = _model(point, lam, mu, rho)
+    stat, viol_kkt, compl = _kkt(point, grad, lam, mu, rho, lower, upper)
+    converged = (stat <= config.grad_tol) & (viol_kkt <= config.feasibility_tol) & (compl <= config.feasibility_tol)
+    bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
+    return _State(
+        point=point,
+        lam=lam,
+        mu=mu,
+        rho=rho,
+        radius=radius,
+        stat=stat,
+        inner=jnp.where(first, 0, inner + accept.astype(inner.dtype)),
+        stat_ref=jnp.where(first, stat, stat_ref),
+        viol_ref=viol_ref,
+        k=state.k + 1,
+        done=converged | bad_start,
+        ok=state.ok & ~bad_start,
+    )
+
+
+# Public API --------------------------------------------------------------------------------------------
+
+
+@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "config"))
+def solve(
+    objective: Objective,
+    x0: ArrayLike,
+    args: Any = None,
+    *,
+    eq: Constraint | None = None,
+    ineq: Constraint | None = None,
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+    multipliers: Multipliers | None = None,
+    valid: ArrayLike = True,
+) -> Solution:
+    """Minimise objective(x, args) subject to eq(x, args) = 0, ineq(x, args) ≤ 0 and bounds on x.
+
+    One problem per call; ``jax.vmap`` it over a batch (x0, args, bounds, multipliers, valid may all be
+    batched). The callables are static: pass the same function objects across calls to reuse the
+    compilation.
+
+    Args:
+      objective: f(x, args) → scalar.
+      x0: initial guess, (n,); clipped into the bounds.
+      args: any pytree of data passed to the callables (e.g. the ball's strike problem).
+      eq: c_eq(x, args) → (m_eq,), or None.
+      ineq: c_in(x, args) → (m_in,), ≤ 0 when satisfied, or None.
+      bounds: (lower, upper), each (n,) (±inf allowed), or None.
+      config: ``SolverConfig``.
+      multipliers: ``Multipliers`` of a previous solve of a similar problem (warm start), or None.
+      valid: False marks the problem invalid (status INVALID, no iterations), e.g. a ball out of reach.
+
+    Returns:
+      ``Solution``; every leaf is finite, except that an INVALID problem reports cost and violations as inf
+      (x is then the finite part of x0, clipped into the bounds, and the multipliers are zero).
+    """
+    x0 = jnp.asarray(x0)
+    if not jnp.issubdtype(x0.dtype, jnp.floating):
+        x0 = x0.astype(float)
+    if x0.ndim != 1:
+        raise ValueError(f"x0: expected a vector of shape (n,), got shape {x0.shape}; vmap solve for batches")
+    dtype, n = x0.dtype, x0.shape[0]
+
+    def fc(x):
+        f = jnp.asarray(objective(x, args), dtype)
+        if f.shape != ():
+            raise ValueError(f"objective: must return a scalar, got shape {f.shape}")
+        h = jnp.zeros(0, dtype) if eq is None else jnp.atleast_1d(jnp.asarray(eq(x, args), dtype))
+        g = jnp.zeros(0, dtype) if ineq is None else jnp.atleast_1d(jnp.asarray(ineq(x, args), dtype))
+        if h.ndim != 1 or g.ndim != 1:
+            raise ValueError(f"eq/ineq: must return vectors, got shapes {h.shape} and {g.shape}")
+        return f, h, g
+
+    if bounds is None:
+        lower, upper = jnp.full(n, -jnp.inf, dtype), jnp.full(n, jnp.inf, dtype)
+    else:
+        lower = jnp.broadcast_to(jnp.asarray(bounds[0], dtype), (n,))
+        upper = jnp.broadcast_to(jnp.asarray(bounds[1], dtype), (n,))
+
+    shapes = jax.eval_shape(fc, x0)
+    m_eq, m_in = shapes[1].shape[0], shapes[2].shape[0]
+    if multipliers is None:
+        lam, mu, rho = jnp.zeros(m_eq, dtype), jnp.zeros(m_in, dtype), jnp.asarray(config.penalty, dtype)
+        mult_ok = jnp.asarray(True)
+    else:
+        lam = jnp.asarray(multipliers.eq, dtype).reshape(m_eq)
+        mu = jnp.asarray(multipliers.ineq, dtype).reshape(m_in)
+        rho = jnp.asarray(multipliers.penalty, dtype).reshape(())
+        mult_ok = jnp.all(jnp.isfinite(lam)) & jnp.all(jnp.isfinite(mu)) & jnp.isfinite(rho)
+        lam = jnp.where(jnp.isfinite(lam), lam, 0.0)
+        mu = jnp.where(jnp.isfinite(mu), jnp.maximum(mu, 0.0), 0.0)
+        rho = jnp.clip(jnp.where(jnp.isfinite(rho), rho, config.penalty), config.penalty, config.penalty_max)
+
+    x_ok = jnp.all(jnp.isfinite(x0))
+    x_start = jnp.clip(jnp.where(jnp.isfinite(x0), x0, 0.0), lower, upper)
+    x_start = jnp.where(jnp.isfinite(x_start), x_start, 0.0)  # empty box sides (lower > upper) or ±inf
+    ok = jnp.asarray(valid, bool) & x_ok & mult_ok & ~_args_have_nan(args)
+    placeholder = _Point(  # replaced by the evaluation at x_start in the first iteration
+        x=x_start,
+        f=jnp.full((), jnp.inf, dtype),
+        h=jnp.zeros(m_eq, dtype),
+        g=jnp.zeros(m_in, dtype),
+        df=jnp.zeros(n, dtype),
+        jh=jnp.zeros((m_eq, n), dtype),
+        jg=jnp.zeros((m_in, n), dtype),
+        hess=jnp.zeros((n, n), dtype),
+    )
+    state = _State(
+        point=placeholder,
+        lam=lam,
+        mu=mu,
+        rho=rho,
+        radius=jnp.asarray(config.trust_radius, dtype),
+        stat=jnp.asarray(jnp.inf, dtype),
+        inner=jnp.asarray(0, jnp.int32),
+        stat_ref=jnp.asarray(jnp.inf, dtype),
+        viol_ref=jnp.asarray(jnp.inf, dtype),
+        k=jnp.asarray(0, jnp.int32),
+        done=~ok,
+        ok=ok,
+    )
+    state = lax.while_loop(
+        lambda s: ~s.done & (s.k <= config.max_iterations),
+        lambda s: _step(s, fc, lower, upper, config),
+        state,
+    )
+    ok = state.ok
+    p = state.point
+    grad, _ = _model(p, state.lam, state.mu, state.rho)
+    stat, viol, compl = _kkt(p, grad, state.lam, state.mu, state.rho, lower, upper)
+    converged = (stat <= config.grad_tol) & (viol <= config.feasibility_tol) & (compl <= config.feasibility_tol)
+    w_h, w_g = _weights(p.h, p.g, state.lam, state.mu, state.rho)
+    status = jnp.where(
+        ~ok,
+        Status.INVALID,
+        jnp.where(
+            converged,
+            Status.CONVERGED,
+            jnp.where(viol > config.feasibility_tol, Status.INFEASIBLE, Status.MAX_ITERATIONS),
+        ),
+    ).astype(jnp.int32)
+
+    def finite_or_inf(v):
+        return jnp.where(jnp.isfinite(v), v, jnp.inf)
+
+    mult = Multipliers(
+        eq=jnp.where(ok, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), 0.0),
+        ineq=jnp.where(ok, jnp.minimum(w_g, config.multiplier_max), 0.0),
+        penalty=jnp.where(ok, state.rho, config.penalty).astype(dtype),
+    )
+    inf = jnp.asarray(jnp.inf, dtype)
+    return Solution(
+        x=p.x,
+        status=status,
+        cost=jnp.where(ok, finite_or_inf(p.f), inf),
+        eq_violation=jnp.where(ok, finite_or_inf(jnp.max(jnp.abs(p.h), initial=0.0)), inf),
+        ineq_violation=jnp.where(ok, finite_or_inf(jnp.maximum(jnp.max(p.g, initial=0.0), 0.0)), inf),
+        iterations=jnp.maximum(state.k - 1, 0),
+        multipliers=mult,
+    )
