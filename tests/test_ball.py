@@ -289,3 +289,17 @@ def test_params_are_differentiable_leaves():
     assert float(g) < 0  # more drag, shorter flight
     np.testing.assert_allclose(g, fd, rtol=1e-5)
     assert isinstance(DEFAULT.ball, BallParams)
+
+
+def test_return_flight_events_agree_with_a_fine_integration():
+    pos, v_in = jnp.array([0.05, -0.45, -0.7]), jnp.array([0.1, 4.2, -2.1])
+    n = jnp.array([0.05, -0.95, 0.3]) / jnp.linalg.norm(jnp.array([0.05, -0.95, 0.3]))
+    rf = ball.return_flight(pos, v_in, TOPSPIN, jnp.array([0.1, -2.5, 0.9]), n, DEFAULT)
+    _, landing, net, _, _ = ball._fly(pos, rf.vel_out, TOPSPIN, DEFAULT, 0.0005, 4000, "rk4", False, False)
+    assert bool(rf.landing.occurred) and bool(rf.net.occurred)
+    np.testing.assert_allclose(rf.landing.pos, landing.pos, atol=1e-4)
+    np.testing.assert_allclose(rf.net.pos, net.pos, atol=1e-4)
+    np.testing.assert_allclose(rf.landing.time, landing.time, atol=1e-5)
+    # a ball hit backwards never crosses the net
+    away = ball.return_flight(pos, v_in, None, jnp.array([0.0, 6.0, 1.0]), jnp.array([0.0, 1.0, 0.0]), DEFAULT)
+    assert not bool(away.net.occurred) and not bool(away.legal)

@@ -489,7 +489,7 @@ class ReturnFlight(NamedTuple):
 
     Attributes:
       vel_out: outgoing velocity after the impact (..., 3).
-      net: crossing of the net plane; ``net.pos[..., 2] − (z_T)`` is the clearance above the table top.
+      net: crossing of the net plane; ``net.pos[..., 2] − z_T`` is the clearance above the table top.
       landing: first downward crossing of the table-top plane; ``landing.pos`` is the landing point.
       legal: landed on the opponent's court, having crossed the net above it (...,).
     """
@@ -500,6 +500,30 @@ class ReturnFlight(NamedTuple):
     legal: jax.Array
 
 
+def _flight_for(pos, vel, spin, duration, ball: BallParams, steps: int):
+    """State after flying ``duration`` (...) seconds: ``steps`` RK4 steps of duration/steps, unrolled."""
+    h = duration / steps
+    # a rolled loop: compiles (and differentiates) one step instead of ``steps`` copies
+    return jax.lax.fori_loop(0, steps, lambda _, s: step_rk4(s[0], s[1], spin, h, ball), (pos, vel))
+
+
+def _time_to_plane(pos, vel, spin, ball: BallParams, axis: int, level, t0, steps: int, newton: int):
+    """Flight time at which coordinate ``axis`` reaches ``level``: Newton's method on the flight duration.
+
+    Each iterate flies the whole duration with ``steps`` RK4 steps (so the event time is a smooth function
+    of the initial state: no step boundaries at all) and corrects by the coordinate's rate, the velocity.
+    Returns (t, pos, vel) at the event.
+    """
+    t = t0
+    for _ in range(newton):
+        x, v = _flight_for(pos, vel, spin, t, ball, steps)
+        rate = v[..., axis]
+        t = t - (x[..., axis] - level) / jnp.where(jnp.abs(rate) > 1e-6, rate, -1.0)
+        t = jnp.clip(t, 1e-3, 5.0)
+    x, v = _flight_for(pos, vel, spin, t, ball, steps)
+    return t, x, v
+
+
 def return_flight(
     ball_pos: jax.Array,
     ball_vel: jax.Array,
@@ -508,31 +532,49 @@ def return_flight(
     racket_normal: jax.Array,
     params: Params | None = None,
     *,
-    dt: float = 0.01,
-    horizon: float = 1.5,
-    integrator: Integrator = "rk4",
+    steps: int = 6,
+    newton: int = 3,
 ) -> ReturnFlight:
     """Strike the ball with the racket and fly the return until it lands: outgoing velocity, net crossing
-    and landing point, all differentiable in every input (the Defensive Player's (44–49)).
+    and landing point, all smooth and differentiable in every input (the Defensive Player's (44–49)).
+
+    The two events are found by Newton's method on the flight time, started from the drag-free closed
+    forms, each iterate integrating (9) over the whole candidate duration with ``steps`` RK4 steps. This is
+    cheap (no scan, a few dozen acceleration evaluations), has no step-boundary kinks, and agrees with a
+    2 ms integration to well under a millimetre (tested).
 
     Args:
       ball_pos, ball_vel: ball state at impact (..., 3); spin: (..., 3) or None.
       racket_vel, racket_normal: racket centre velocity and unit normal at impact (..., 3).
       params: setup parameters.
-      dt, horizon, integrator: the return flight's integration (static). RK4 at 10 ms is within 1e-6 m of
-        the 2 ms symplectic flight's limit, at a fifth of the steps.
+      steps: RK4 steps per flight; newton: Newton iterations per event (static).
     """
     params = Params() if params is None else params
-    _check_vectors(ball_vel=ball_vel, racket_vel=racket_vel, racket_normal=racket_normal)
-    vel_out = racket_contact(ball_vel, spin, racket_vel, racket_normal, params.ball)
-    _, landing, net, _, _ = _fly(
-        ball_pos, vel_out, spin, params, dt, _n_steps(horizon, dt), integrator, table_bounce=False, store=False
-    )
-    legal = (
-        landing.occurred
-        & (court_side(landing.pos, params.table) == -1)
-        & net.occurred
-        & ~_net_hit(net, params)
-        & (net.time < landing.time)
-    )
+    _check_vectors(ball_pos=ball_pos, ball_vel=ball_vel, racket_vel=racket_vel, racket_normal=racket_normal)
+    table, bp = params.table, params.ball
+    vel_out = racket_contact(ball_vel, spin, racket_vel, racket_normal, bp)
+    ball_pos = jnp.broadcast_to(jnp.asarray(ball_pos, vel_out.dtype), vel_out.shape)
+    spin = _spin_or_zero(spin, vel_out)
+    spin = jnp.broadcast_to(spin, vel_out.shape)
+    g = -bp.gravity
+    top = table.z + bp.ball_radius
+
+    # net plane: drag-free guess from the y velocity
+    vy = vel_out[..., 1]
+    heads_net = vy * (table.y_net - ball_pos[..., 1]) > 0
+    t_net0 = jnp.where(heads_net, (table.y_net - ball_pos[..., 1]) / jnp.where(heads_net, vy, 1.0), 1.0)
+    t_net, x_net, v_net = _time_to_plane(ball_pos, vel_out, spin, bp, 1, table.y_net, t_net0, steps, newton)
+    net_ok = heads_net & (jnp.abs(x_net[..., 1] - table.y_net) < 1e-3)
+
+    # table-top plane, descending root of z0 + vz t − g t²/2 = top
+    vz, dz = vel_out[..., 2], ball_pos[..., 2] - top
+    disc = vz * vz + 2.0 * g * dz
+    has_root = disc > 0
+    t_land0 = jnp.where(has_root, (vz + jnp.sqrt(jnp.where(has_root, disc, 1.0))) / g, 1.0)
+    t_land, x_land, v_land = _time_to_plane(ball_pos, vel_out, spin, bp, 2, top, t_land0, steps, newton)
+    land_ok = has_root & (jnp.abs(x_land[..., 2] - top) < 1e-3) & (v_land[..., 2] < 0)
+
+    net = Event(net_ok, t_net, x_net, v_net)
+    landing = Event(land_ok, t_land, x_land, v_land)
+    legal = land_ok & (court_side(x_land, table) == -1) & net_ok & ~_net_hit(net, params) & (t_net < t_land)
     return ReturnFlight(vel_out, net, landing, legal)

@@ -65,7 +65,7 @@ class Verification(NamedTuple):
 def _verify_one(plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float, horizon: float) -> Verification:
     pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=dt, horizon=horizon)
     t = pred.t
-    q, qd, qdd = plan.evaluate(t[:, None])
+    q, qd, qdd = plan.evaluate(t)
     state = jax.vmap(lambda a, b: kinematics.racket_state(a, b, params.wam))(q, qd)
     normal = plan.face * state.normal
     rel = pred.pos - state.pos

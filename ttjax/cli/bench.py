@@ -41,5 +41,37 @@ def bench_sim(
     configure_jax(x64)
     from ttjax.bench import sim
 
-    sim.run(out=out, batches=[int(b) for b in batches.split(",")], steps=steps, player=player,
-            kinematic=kinematic, repeats=repeats)
+    sim.run(
+        out=out,
+        batches=[int(b) for b in batches.split(",")],
+        steps=steps,
+        player=player,
+        kinematic=kinematic,
+        repeats=repeats,
+    )
+
+
+@bench_app.command("plan")
+def bench_plan(
+    out: Path = _OUT,
+    players: str = typer.Option("focused,defensive", help="Comma-separated players."),
+    latency_balls: int = typer.Option(500, help="Balls for the single-ball latency (0 to skip)."),
+    batches: str = typer.Option("1,100,1000", help="Comma-separated batch sizes for throughput ('' to skip)."),
+    success_balls: int = typer.Option(200, help="Balls per gun side for the verified success rate (0 to skip)."),
+    repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
+    topspin: bool = typer.Option(True, "--topspin/--no-topspin", help="Also measure success with 3000 rpm topspin."),
+    x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 or float32."),
+) -> None:
+    """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
+    configure_jax(x64)
+    from ttjax.bench import plan
+
+    plan.run(
+        out=out,
+        players=[p for p in players.split(",") if p],
+        latency_balls=latency_balls,
+        batches=[int(b) for b in batches.split(",") if b],
+        success_balls=success_balls,
+        repeats=repeats,
+        topspin=topspin,
+    )

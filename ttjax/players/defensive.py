@@ -11,7 +11,7 @@ minimise ∫₀ᵀ q̈ᵀRq̈ dt + ∫ return + α_hit φ_hit + α_land φ_land 
 
 with φ the squared distances to the hitting and landing sets (α = 10), subject to the sets as constraints
 and the joint limits (57–58; here over the return as well, so that every accepted plan can be executed).
-The return flight is ``ball.return_flight`` (RK4 at 20 ms): differentiable in (q_f, q̇_f, T).
+The return flight is ``ball.return_flight`` (events by Newton on the flight time): smooth in (q_f, q̇_f, T).
 """
 
 from __future__ import annotations
@@ -31,8 +31,6 @@ LANDING_MARGIN = 0.2
 """Distance kept from the court's edges and the net line, m."""
 NET_MARGIN = 0.05
 """Clearance kept above the net's top, m."""
-RETURN_DT = 0.02
-RETURN_HORIZON = 1.4
 
 
 def _contact(x: jax.Array, p: StrikeProblem):
@@ -48,9 +46,7 @@ def _contact(x: jax.Array, p: StrikeProblem):
 
 def _return(x: jax.Array, p: StrikeProblem) -> ballmod.ReturnFlight:
     _, normal, vel, b, bv = _contact(x, p)
-    return ballmod.return_flight(
-        b, bv, p.spin, vel, normal, p.params, dt=RETURN_DT, horizon=RETURN_HORIZON, integrator="rk4"
-    )
+    return ballmod.return_flight(b, bv, p.spin, vel, normal, p.params)
 
 
 def _landing_box(p: StrikeProblem, dtype):

@@ -1,0 +1,200 @@
+"""`ttjax bench plan`: single-ball latency, batch throughput and verified success of the players.
+
+* latency: ahead-of-time compiled planner for one ball, jit-warm, median and p90 over many random balls;
+* throughput: strikes per second for several batch sizes, with compile times;
+* success: balls from the ball-gun distributions of SCIENCE.md §1 (left, centre, right; std 0.05 on
+  position and velocity), the arm starting from the MPI posture of the same name, one plan from the true
+  ball state 0.2 s after launch, executed by ``ttjax.verify``; the fraction of valid balls (legal bounce
+  on the robot's court) returned legally. Optionally with 3000 rpm topspin known to the planner.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ttjax import ball, targets
+from ttjax.bench.common import report
+from ttjax.params import Params
+from ttjax.plan_types import PlanStatus
+from ttjax.planner import PlannerConfig, compile_planner
+from ttjax.verify import Outcome, verify_plan
+
+GUNS = {
+    "left": ((0.4, -4.11, -0.76), (-1.08, 4.80, 3.84)),
+    "centre": ((0.0, -4.11, -0.76), (0.0, 4.00, 3.84)),
+    "right": ((-0.4, -4.11, -0.76), (1.08, 4.80, 3.84)),
+}
+"""Ball-gun mean positions and velocities of the MPI simulator (SCIENCE.md §1)."""
+
+POSTURES = {
+    "left": (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3),
+    "centre": (0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0),
+    "right": (1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3),
+}
+"""Initial postures of the MPI tests (SCIENCE.md §3), one per ball-gun side."""
+
+TOPSPIN = (-314.0, 0.0, 0.0)  # 3000 rpm about −x: topspin for a ball flying towards +y
+
+
+def gun_batch(side: str, n: int, seed: int, std: float = 0.05, delay: float = 0.2, spin=None, params=None):
+    """``n`` launches from a gun side, propagated ``delay`` seconds by the model: (pos, vel, spin)."""
+    params = Params() if params is None else params
+    mean_p, mean_v = (jnp.asarray(m) for m in GUNS[side])
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+    pos = mean_p + std * jax.random.normal(k1, (n, 3))
+    vel = mean_v + std * jax.random.normal(k2, (n, 3))
+    w = jnp.zeros((n, 3)) if spin is None else jnp.broadcast_to(jnp.asarray(spin, pos.dtype), (n, 3))
+    pred = jax.jit(lambda x, v, s: ball.predict(x, v, s, params, horizon=delay))(pos, vel, w)
+    return pred.pos[:, -1], pred.vel[:, -1], w
+
+
+def _inputs(side: str, n: int, seed: int, spin=None, params=None):
+    params = Params() if params is None else params
+    pos, vel, w = gun_batch(side, n, seed, spin=spin, params=params)
+    q0 = jnp.broadcast_to(jnp.asarray(POSTURES[side], pos.dtype), (n, 7))
+    goal = jnp.broadcast_to(targets.default_goal(params).astype(pos.dtype), (n, 3))
+    return (q0, jnp.zeros((n, 7), pos.dtype), pos, vel, w, goal, jnp.full((n,), 0.6, pos.dtype), params, q0)
+
+
+def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
+    planner = compile_planner(
+        1, player=player, config=config, dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    )
+    sides = list(GUNS)
+    times, iters = [], []
+    for i in range(n):
+        args = _inputs(sides[i % 3], 1, seed + i)
+        jax.block_until_ready(args)
+        start = time.perf_counter()
+        out = jax.block_until_ready(planner(*args))
+        times.append(time.perf_counter() - start)
+        iters.append(int(out.iterations[0]))
+    t = np.array(times)
+    return {
+        "n": n,
+        "median_ms": float(np.median(t) * 1e3),
+        "p90_ms": float(np.percentile(t, 90) * 1e3),
+        "mean_iterations": float(np.mean(iters)),
+    }
+
+
+def throughput(player: str, batches: Sequence[int], config: PlannerConfig, repeats: int) -> list[dict]:
+    rows = []
+    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    for b in batches:
+        start = time.perf_counter()
+        planner = compile_planner(b, player=player, config=config, dtype=dtype)
+        compile_s = time.perf_counter() - start
+        args = _inputs("centre", b, 7)
+        jax.block_until_ready(planner(*args))
+        ts = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            jax.block_until_ready(planner(*args))
+            ts.append(time.perf_counter() - start)
+        t = statistics.median(ts)
+        rows.append({"batch": b, "compile_s": compile_s, "median_s": t, "strikes_per_s": b / t})
+    return rows
+
+
+def success(player: str, n: int, config: PlannerConfig, spin=None, seed: int = 3) -> dict:
+    from ttjax.planner import plan
+
+    out = {}
+    for side in GUNS:
+        q0, qd0, pos, vel, w, goal, t_land, params, q_rest = _inputs(side, n, seed, spin=spin)
+        start = time.perf_counter()
+        pl = plan(q0, qd0, pos, vel, player=player, spin=w, goal=goal, t_land=t_land, q_rest=q_rest, config=config)
+        jax.block_until_ready(pl)
+        elapsed = time.perf_counter() - start
+        check = verify_plan(pl, pos, vel, w, params)
+        outcome = np.asarray(check.outcome)
+        status = np.asarray(pl.status)
+        usable = (status == PlanStatus.CONVERGED) | (status == PlanStatus.MAX_ITERATIONS)
+        executed = np.where(usable, outcome, np.where(outcome == Outcome.NOT_VALID, Outcome.NOT_VALID, Outcome.MISSED))
+        valid = outcome != Outcome.NOT_VALID
+        returned = executed == Outcome.RETURNED
+        out[side] = {
+            "balls": n,
+            "valid": int(valid.sum()),
+            "returned": int(returned.sum()),
+            "return_rate_of_valid": float(returned.sum() / max(valid.sum(), 1)),
+            "usable_plans": int((usable & valid).sum()),
+            "usable_but_not_returned": int((usable & valid & ~returned).sum()),
+            "status_counts": {PlanStatus(k).name.lower(): int((status == k).sum()) for k in PlanStatus},
+            "outcome_counts": {Outcome(k).name.lower(): int((executed == k).sum()) for k in Outcome},
+            "seconds": elapsed,
+        }
+    return out
+
+
+def run(
+    *,
+    out: Path,
+    players: Sequence[str],
+    latency_balls: int,
+    batches: Sequence[int],
+    success_balls: int,
+    repeats: int,
+    topspin: bool,
+) -> dict:
+    config = PlannerConfig()
+    record: dict = {"config": repr(config), "players": {}}
+    rows = []
+    for player in players:
+        entry: dict = {}
+        if latency_balls:
+            entry["latency"] = latency(player, latency_balls, config)
+        if batches:
+            entry["throughput"] = throughput(player, batches, config, repeats)
+        if success_balls:
+            entry["success"] = success(player, success_balls, config)
+            if topspin:
+                entry["success_topspin"] = success(player, success_balls, config, spin=TOPSPIN)
+        record["players"][player] = entry
+        lat = entry.get("latency", {})
+        for tp in entry.get("throughput", [{}]):
+            rows.append(
+                [
+                    player,
+                    lat.get("median_ms", "-"),
+                    lat.get("p90_ms", "-"),
+                    tp.get("batch", "-"),
+                    tp.get("strikes_per_s", "-"),
+                    tp.get("compile_s", "-"),
+                ]
+            )
+        for key in ("success", "success_topspin"):
+            for side, s in entry.get(key, {}).items():
+                rows.append(
+                    [
+                        player,
+                        key,
+                        side,
+                        f"{s['returned']}/{s['valid']}",
+                        s["return_rate_of_valid"],
+                        s["usable_but_not_returned"],
+                    ]
+                )
+    report(
+        "plan",
+        [
+            "player",
+            "latency med ms / metric",
+            "p90 ms / side",
+            "batch / returned",
+            "strikes/s / rate",
+            "compile s / usable-not-returned",
+        ],
+        rows,
+        record,
+        out,
+    )
+    return record

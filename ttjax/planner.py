@@ -1,0 +1,390 @@
+"""``ttjax.plan``: strike planning for one ball or ten thousand, with the Focused and Defensive Players.
+
+Pipeline for one ball (all of it jittable; batches are ``vmap`` of it):
+
+1. predict the incoming ball over ``horizon`` (``ball.predict``, 2 ms symplectic Euler with events);
+2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
+3. compute the desired racket quantities on the path (BVP (21) and inverted contact model (16));
+4. initialise by IK at the guessed hitting time (or from a previous ``Plan``: online corrections);
+5. solve the player's constrained problem with ``ttjax.solve`` (augmented Lagrangian);
+6. check the joint limits densely along strike and return and set the per-ball status.
+
+Ahead-of-time compilation for a robot loop: ``compile_planner(batch, player=...)`` returns a compiled function
+for fixed shapes, so the first call in the control loop does not compile (see README).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax import ball as ballmod
+from ttjax import solve, targets
+from ttjax.params import Params
+from ttjax.plan_types import Plan, PlanStatus
+from ttjax.players import common, defensive, focused
+
+__all__ = ["PlannerConfig", "plan", "plan_one", "compile_planner", "Plan", "PlanStatus", "PLAYERS"]
+
+Player = Literal["focused", "defensive"]
+PLAYERS = ("focused", "defensive")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static configuration of the planner (hashable: passed to ``jit`` as a static argument).
+
+    Attributes:
+      horizon: prediction horizon from the planning instant, s. The MPI ball gun's balls need ≈ 1.4 s from
+        launch to the robot, so 1.6 s covers planning from any instant after launch.
+      dt: prediction step, s (2 ms as in [K18]).
+      table_stride: the desired racket quantities are computed every ``table_stride`` prediction samples
+        (10 ms) and interpolated in T.
+      t_rest: duration of the return to the rest posture, s ([K18]: 1.0).
+      t_land: default T_land of the Focused Player, s.
+      limit_samples: points per segment of the dense joint-limit check.
+      limit_tolerance: violation allowed by the dense check, as a fraction of each limit (positions: rad).
+      solver: the augmented-Lagrangian configuration.
+    """
+
+    horizon: float = 1.6
+    dt: float = 0.002
+    table_stride: int = 5
+    t_rest: float = 1.0
+    t_land: float = 0.6
+    limit_samples: int = 100
+    limit_tolerance: float = 1e-3
+    solver: solve.SolverConfig = dataclasses.field(default_factory=solve.SolverConfig)
+
+
+_PROBLEMS = {
+    "focused": (focused.objective, focused.equalities, focused.inequalities),
+    "defensive": (defensive.objective, defensive.equalities, defensive.inequalities),
+}
+
+
+def _check_player(player: str) -> None:
+    if player not in _PROBLEMS:
+        raise ValueError(f"player: unknown {player!r} (expected one of {', '.join(PLAYERS)})")
+
+
+def _coarse(pred: ballmod.Prediction, stride: int) -> ballmod.Prediction:
+    return pred._replace(t=pred.t[::stride], pos=pred.pos[..., ::stride, :], vel=pred.vel[..., ::stride, :])
+
+
+def _dense_limits_ok(plan: Plan, params: Params, samples: int, tol: float) -> jax.Array:
+    """Joint positions, speeds and accelerations within limits at ``samples`` points of each segment."""
+    strike, ret = plan.segments()
+    from ttjax import trajectory
+
+    u = jnp.linspace(0.0, 1.0, samples, dtype=plan.T.dtype)
+    wam = params.wam
+    lo, hi = jnp.asarray(wam.q_min), jnp.asarray(wam.q_max)
+    qd_max, qdd_max = jnp.asarray(wam.qd_max), jnp.asarray(wam.qdd_max)
+
+    def seg_ok(c):
+        q, qd, qdd = trajectory.evaluate(c, u[:, None] * c.T)
+        return (
+            jnp.all(q >= lo - tol)
+            & jnp.all(q <= hi + tol)
+            & jnp.all(jnp.abs(qd) <= qd_max * (1 + tol))
+            & jnp.all(jnp.abs(qdd) <= qdd_max * (1 + tol))
+        )
+
+    return seg_ok(strike) & seg_ok(ret)
+
+
+def _sanitize(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
+    finite = jnp.all(jnp.isfinite(a))
+    return jnp.where(finite, a, fallback), finite
+
+
+class Prepared(NamedTuple):
+    """Everything the solver stage needs for one ball (output of ``prepare``)."""
+
+    problem: common.StrikeProblem
+    x0: jax.Array
+    valid: jax.Array
+    multipliers: object
+
+
+def prepare(
+    q0: jax.Array,
+    qd0: jax.Array,
+    ball_pos: jax.Array,
+    ball_vel: jax.Array,
+    spin: jax.Array,
+    goal: jax.Array,
+    t_land: jax.Array,
+    params: Params,
+    q_rest: jax.Array,
+    init: Plan | None = None,
+    *,
+    config: PlannerConfig = PlannerConfig(),
+) -> Prepared:
+    """Steps 1–4 of the pipeline for one ball: prediction, hitting window, desired racket quantities, x₀.
+
+    Non-finite inputs are replaced by harmless values and flagged (``valid`` False), so nothing downstream
+    sees a NaN.
+    """
+    dtype = q0.dtype
+    ball_pos, ok_p = _sanitize(ball_pos, jnp.array([0.0, -4.11, -0.76], dtype))
+    ball_vel, ok_v = _sanitize(ball_vel, jnp.array([0.0, 4.0, 3.84], dtype))
+    spin, ok_s = _sanitize(spin, jnp.zeros(3, dtype))
+    q_rest, ok_r = _sanitize(q_rest, jnp.zeros(7, dtype))
+    q0, ok_q = _sanitize(q0, q_rest)
+    qd0, ok_qd = _sanitize(qd0, jnp.zeros(7, dtype))
+    goal, ok_g = _sanitize(goal, targets.default_goal(params).astype(dtype))
+    t_land_ok = jnp.isfinite(t_land) & (t_land > 0.05)
+    t_land = jnp.where(t_land_ok, t_land, config.t_land)
+    inputs_ok = ok_p & ok_v & ok_s & ok_r & ok_q & ok_qd & ok_g & t_land_ok
+
+    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon)
+    window = common.hitting_window(pred, q0, params)
+    table = targets.hit_table(_coarse(pred, config.table_stride), spin, goal, t_land, params)
+    x_ik, face_ik, _ = common.initial_guess(table, q0, window.t_guess, params, comfort=q_rest)
+
+    if init is not None:
+        x_init = common.join(init.q_f, init.qd_f, init.T)
+        use_init = jnp.all(jnp.isfinite(x_init)) & (init.status != PlanStatus.INVALID_BALL)
+        x0 = jnp.where(use_init, x_init, x_ik)
+        face = jnp.where(use_init, init.face, face_ik)
+        multipliers = init.multipliers
+    else:
+        x0, face, multipliers = x_ik, face_ik, None
+
+    problem = common.StrikeProblem(
+        q0=q0,
+        qd0=qd0,
+        q_rest=q_rest,
+        T_rest=jnp.asarray(config.t_rest, dtype),
+        table=table,
+        spin=spin,
+        t_lo=window.t_lo,
+        t_hi=window.t_hi,
+        face=face,
+        weights=jnp.ones(7, dtype),
+        params=params,
+    )
+    lo, hi = common.bounds(problem)
+    return Prepared(problem, jnp.clip(x0, lo, hi), inputs_ok & window.valid, multipliers)
+
+
+def solve_prepared(prep: Prepared, *, player: Player = "focused", config: PlannerConfig = PlannerConfig()) -> Plan:
+    """Steps 5–6 for one ball: solve the player's problem and set the status (dense limit check)."""
+    _check_player(player)
+    problem = prep.problem
+    objective, eq, ineq = _PROBLEMS[player]
+    sol = solve.solve(
+        objective,
+        prep.x0,
+        problem,
+        eq=eq,
+        ineq=ineq,
+        bounds=common.bounds(problem),
+        config=config.solver,
+        multipliers=prep.multipliers,
+        valid=prep.valid,
+    )
+    x, x_finite = _sanitize(sol.x, prep.x0)
+    q_f, qd_f, T = common.split(x)
+    finite_or_inf = lambda a: jnp.where(jnp.isfinite(a), a, jnp.inf)
+    result = Plan(
+        q0=problem.q0,
+        qd0=problem.qd0,
+        q_f=q_f,
+        qd_f=qd_f,
+        T=T,
+        q_rest=problem.q_rest,
+        T_rest=problem.T_rest,
+        face=problem.face,
+        status=jnp.asarray(PlanStatus.CONVERGED, jnp.int32),
+        cost=finite_or_inf(sol.cost),
+        eq_violation=finite_or_inf(sol.eq_violation),
+        ineq_violation=finite_or_inf(sol.ineq_violation),
+        iterations=jnp.asarray(sol.iterations, jnp.int32),
+        multipliers=sol.multipliers,
+    )
+    limits_ok = _dense_limits_ok(result, problem.params, config.limit_samples, config.limit_tolerance)
+    failed = ~x_finite | ~limits_ok | (sol.status == solve.Status.INFEASIBLE) | (sol.status == solve.Status.INVALID)
+    status = jnp.where(
+        ~prep.valid,
+        PlanStatus.INVALID_BALL,
+        jnp.where(
+            failed,
+            PlanStatus.INFEASIBLE,
+            jnp.where(sol.status == solve.Status.CONVERGED, PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS),
+        ),
+    )
+    return result._replace(status=status.astype(jnp.int32))
+
+
+def plan_one(
+    q0: jax.Array,
+    qd0: jax.Array,
+    ball_pos: jax.Array,
+    ball_vel: jax.Array,
+    spin: jax.Array,
+    goal: jax.Array,
+    t_land: jax.Array,
+    params: Params,
+    q_rest: jax.Array,
+    init: Plan | None = None,
+    *,
+    player: Player = "focused",
+    config: PlannerConfig = PlannerConfig(),
+) -> Plan:
+    """Plan one strike (unbatched, jittable; ``vmap`` it for batches — ``plan`` does this for you).
+
+    Shapes: q0, qd0, q_rest (7,); ball_pos, ball_vel, spin, goal (3,); t_land (). Units SI.
+    ``init``: a previous ``Plan`` whose (q_f, q̇_f, T, face, multipliers) start the solver (T measured
+    from this plan's start: shift it by the time elapsed since the previous plan was made).
+    """
+    _check_player(player)
+    prep = prepare(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, config=config)
+    return solve_prepared(prep, player=player, config=config)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _prepare_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, *, config):
+    def one(*a):
+        prep = prepare(*a, config=config)
+        return prep._replace(problem=prep.problem._replace(params=None))  # shared: not batched
+
+    axes = (0,) * 7 + (None, 0, None if init is None else 0)
+    return jax.vmap(one, in_axes=axes)(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init)
+
+
+@partial(jax.jit, static_argnames=("player", "config"))
+def _solve_flat(prep: Prepared, params: Params, *, player, config):
+    fn = lambda p: solve_prepared(p._replace(problem=p.problem._replace(params=params)), player=player, config=config)
+    return jax.vmap(fn)(prep)
+
+
+def _plan_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, *, player, config):
+    """Batched planning in two jitted stages (prediction and set-up, then the solve): the stages compile
+    separately, which is much faster than one large program, and the first is shared by both players."""
+    prep = _prepare_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, config=config)
+    return _solve_flat(prep, params, player=player, config=config)
+
+
+def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
+    a = jnp.asarray(value, dtype)
+    if a.ndim == 0 or a.shape[-1] != size:
+        raise ValueError(f"{name}: expected shape (..., {size}), got {a.shape}")
+    return a
+
+
+def plan(
+    q0,
+    qd0,
+    ball_pos,
+    ball_vel,
+    *,
+    player: Player = "defensive",
+    spin=None,
+    goal=None,
+    t_land=None,
+    q_rest=None,
+    params: Params | None = None,
+    init: Plan | None = None,
+    config: PlannerConfig | None = None,
+) -> Plan:
+    """Plan table tennis strikes for a batch of balls ([K18] §4).
+
+    Args:
+      q0, qd0: arm state at the start of the strike (..., 7), rad and rad/s.
+      ball_pos, ball_vel: ball state now (..., 3), m and m/s, in the frame of SCIENCE.md §1.
+      player: "focused" ([K18] §4.1) or "defensive" (§4.2).
+      spin: ball spin (..., 3) rad/s, known to the planner; default none.
+      goal: the Focused Player's landing goal b_goal (..., 3); default the centre of the opponent's court.
+      t_land: the Focused Player's flight time to the goal T_land (...), s; default ``config.t_land``.
+      q_rest: rest posture of the return (..., 7); default q0.
+      params: the setup (default ``Params()``).
+      init: a previous ``Plan`` of the same batch shape (warm start / online correction).
+      config: ``PlannerConfig``.
+    Returns:
+      A ``Plan`` with the broadcast batch shape of the inputs; check ``plan.status`` per ball.
+    """
+    _check_player(player)
+    params = Params() if params is None else params
+    config = PlannerConfig() if config is None else config
+    dtype = jnp.result_type(jnp.asarray(ball_pos), float)
+    q0 = _as_vector("q0", q0, 7, dtype)
+    qd0 = _as_vector("qd0", qd0, 7, dtype)
+    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
+    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
+    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
+    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
+    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
+    t_land = jnp.asarray(config.t_land if t_land is None else t_land, dtype)
+    batch = jnp.broadcast_shapes(
+        q0.shape[:-1],
+        qd0.shape[:-1],
+        ball_pos.shape[:-1],
+        ball_vel.shape[:-1],
+        spin.shape[:-1],
+        goal.shape[:-1],
+        q_rest.shape[:-1],
+        t_land.shape,
+    )
+    n = 1
+    for d in batch:
+        n *= d
+    flat = lambda a, k: jnp.broadcast_to(a, batch + a.shape[a.ndim - k :]).reshape((n,) + a.shape[a.ndim - k :])
+    args = (
+        flat(q0, 1),
+        flat(qd0, 1),
+        flat(ball_pos, 1),
+        flat(ball_vel, 1),
+        flat(spin, 1),
+        flat(goal, 1),
+        jnp.broadcast_to(t_land, batch).reshape(n),
+    )
+    init_flat = (
+        None if init is None else jax.tree.map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), init)
+    )
+    out = _plan_flat(*args, params, flat(q_rest, 1), init_flat, player=player, config=config)
+    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)
+
+
+def compile_planner(
+    batch: int,
+    *,
+    player: Player = "defensive",
+    config: PlannerConfig | None = None,
+    params: Params | None = None,
+    dtype=jnp.float64,
+    warm_start: bool = False,
+):
+    """Ahead-of-time compile the planner for a fixed batch size (no compilation inside a control loop).
+
+    Returns ``f(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init=None) -> Plan``
+    taking arrays of shape (batch, 7), (batch, 7), (batch, 3), (batch, 3), (batch, 3), (batch, 3),
+    (batch,), a ``Params``, (batch, 7) and, if ``warm_start``, a previous Plan of the same batch (then
+    ``init`` is required). Calling it with other shapes or dtypes raises instead of compiling.
+    """
+    _check_player(player)
+    config = PlannerConfig() if config is None else config
+    params = Params() if params is None else params
+    z = lambda *s: jax.ShapeDtypeStruct((batch,) + s, dtype)
+    params_spec = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), dtype), params)
+    args = (z(7), z(7), z(3), z(3), z(3), z(3), z(), params_spec, z(7))
+    init_spec = None
+    if warm_start:
+        init_spec = jax.eval_shape(lambda *a: _plan_flat(*a, None, player=player, config=config), *args)
+    prep_exe = _prepare_flat.lower(*args, init_spec, config=config).compile()
+    prep_spec = jax.eval_shape(lambda *a: _prepare_flat(*a, config=config), *args, init_spec)
+    solve_exe = _solve_flat.lower(prep_spec, params_spec, player=player, config=config).compile()
+
+    def planner(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init=None):
+        if warm_start and init is None:
+            raise ValueError("init: this planner was compiled with warm_start=True and needs a previous Plan")
+        prep = prep_exe(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init)
+        return solve_exe(prep, params)
+
+    return planner
