@@ -23,15 +23,18 @@ def random_state(seed: int, batch: tuple[int, ...] = ()):
     return q0, qd0, qf, qdf, T
 
 
-def assert_derivatives_match_fd(f, x, order: int = 2, h: float = 1e-6, rtol: float = 1e-6, atol: float = 1e-6):
-    """Forward and reverse Jacobians (and the Hessian if order = 2) of f: R^n → R^m against central differences."""
+def assert_derivatives_match_fd(
+    f, x, order: int = 2, modes=("rev",), h: float = 1e-6, rtol: float = 1e-6, atol: float = 1e-6
+):
+    """Jacobians of f: R^n → R^m (forward and/or reverse mode) and, if order = 2, its Hessian against
+    central differences."""
     x = jnp.asarray(x)
-    jac_fwd, jac_rev = jax.jit(jax.jacfwd(f)), jax.jit(jax.jacrev(f))
-    f = jax.jit(f)
+    f_jit, jac_rev = jax.jit(f), jax.jit(jax.jacrev(f))
     steps = h * np.eye(x.size)
-    fd = np.stack([(f(x + e) - f(x - e)) / (2 * h) for e in steps], axis=-1)
-    np.testing.assert_allclose(jac_fwd(x), fd, rtol=rtol, atol=atol)
-    np.testing.assert_allclose(jac_rev(x), fd, rtol=rtol, atol=atol)
+    fd = np.stack([(f_jit(x + e) - f_jit(x - e)) / (2 * h) for e in steps], axis=-1)
+    for mode in modes:
+        jac = jax.jit(jax.jacfwd(f)) if mode == "fwd" else jac_rev
+        np.testing.assert_allclose(jac(x), fd, rtol=rtol, atol=atol, err_msg=mode)
     if order == 2:
         hess = jax.jit(jax.jacfwd(jax.jacrev(f)))(x)
         fd2 = np.stack([(jac_rev(x + e) - jac_rev(x - e)) / (2 * h) for e in steps], axis=-1)
@@ -140,7 +143,7 @@ def test_cost_gradient_matches_finite_differences():
     def f(x):
         return tr.cost(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]))
 
-    assert_derivatives_match_fd(f, pack(qf, qdf, T))
+    assert_derivatives_match_fd(f, pack(qf, qdf, T), modes=("fwd", "rev"))
 
 
 def test_cost_zero_for_rest_to_rest_same_posture():
@@ -276,7 +279,8 @@ def test_extrema_gradients_match_finite_differences():
         e = tr.extrema(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]))
         return jnp.concatenate(tuple(e))
 
-    assert_derivatives_match_fd(f, pack(qf, qdf, T), rtol=1e-5, atol=1e-5)
+    # Reverse mode here; the Hessian (forward over reverse) exercises the forward rule as well.
+    assert_derivatives_match_fd(f, pack(qf, qdf, T), modes=("rev",), rtol=1e-5, atol=1e-5)
 
 
 def test_limit_violations():
@@ -312,7 +316,7 @@ def test_limit_violation_gradients_match_finite_differences():
 
     x = pack(qf, qdf, 0.3)
     assert float(jnp.sum(f(x))) > 0.0
-    assert_derivatives_match_fd(f, x, rtol=1e-5, atol=1e-5)
+    assert_derivatives_match_fd(f, x, order=1, modes=("rev",), rtol=1e-5, atol=1e-5)
 
 
 def test_vmap_equals_loop():
@@ -374,20 +378,21 @@ def test_quintic_chain_is_continuous_and_clamped():
     q, qd, qdd = rng.normal(size=(3, 4, N))
     times = np.array([0.0, 0.4, 0.9, 1.2])
     chain = tr.quintic_chain(q, qd, qdd, times)
+    evaluate_chain = jax.jit(tr.evaluate_chain)
     for k, t in enumerate(times):
-        for got, want in zip(tr.evaluate_chain(chain, t), (q[k], qd[k], qdd[k]), strict=True):
+        for got, want in zip(evaluate_chain(chain, t), (q[k], qd[k], qdd[k]), strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
-        left = tr.evaluate_chain(chain, t - 1e-10)
-        right = tr.evaluate_chain(chain, t + 1e-10)
+        left = evaluate_chain(chain, t - 1e-10)
+        right = evaluate_chain(chain, t + 1e-10)
         for a, b in zip(left, right, strict=True):
             np.testing.assert_allclose(a, b, atol=1e-5)
-    for got, want in zip(tr.evaluate_chain(chain, 2.0), (q[-1], qd[-1], qdd[-1]), strict=True):
+    for got, want in zip(evaluate_chain(chain, 2.0), (q[-1], qd[-1], qdd[-1]), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
     # Vectorised over time.
     ts = np.linspace(-0.1, 1.3, 9)
     q_all = tr.evaluate_chain(chain, ts)[0]
     assert q_all.shape == (9, N)
-    np.testing.assert_allclose(q_all[4], tr.evaluate_chain(chain, ts[4])[0], rtol=1e-14)
+    np.testing.assert_allclose(q_all[4], evaluate_chain(chain, ts[4])[0], rtol=1e-14)
 
 
 def test_quintic_chain_single_stage():

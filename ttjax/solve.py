@@ -14,25 +14,31 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
   the shifted-penalty form of the inequalities, which is C¹ with a piecewise-smooth Hessian.
   Simple bounds stay in the subproblem (as in LANCELOT / ALGENCAN) and are enforced by projection, so every
   iterate lies in the box: the objective is never evaluated outside its domain (T > 0, say).
-* Each iteration takes one Levenberg–Marquardt-damped Newton step on L_A, using its exact Hessian
-  ∇²f + Σ wᵢ∇²cᵢ + ρ J_eqᵀJ_eq + ρ J_actᵀJ_act (forward-over-reverse autodiff: for n ≈ 15 it costs about
-  n gradients and is one batched pass), restricted to the variables not held at a bound (projected
-  Newton), solved by one Cholesky factorisation. The damping ν is a trust-region radius in disguise:
-  steps are accepted on the ratio of actual to predicted decrease of L_A and ν follows Nielsen's update,
-  so indefinite Hessians far from the solution, non-finite trial points and over-long steps are all just
-  rejected steps. Near the solution ν → 0 and the steps are Newton steps (quadratic convergence).
+* Each iteration takes one trust-region Newton step on L_A with its exact Hessian
+  ∇²f + Σ wᵢ∇²cᵢ + ρ J_eqᵀJ_eq + ρ J_actᵀJ_act (forward-over-reverse autodiff: for n ≈ 15 about n
+  gradients, in one batched pass that also yields f, c and their Jacobians). The trust-region subproblem
+  is solved exactly (Moré–Sorensen) from one symmetric eigendecomposition, so indefinite Hessians far from
+  the solution and zero-curvature directions need no refactorisation or damping search. Steps are accepted
+  on the ratio of actual to predicted decrease of L_A and the radius follows the usual rules, so over-long
+  steps and non-finite trial points are just rejected steps; near the solution the region is inactive and
+  the steps are plain Newton steps (quadratic convergence of the inner solve).
+* Bounds (projected Newton): variables at a bound whose gradient points outwards are held; variables the
+  step would carry across a bound are pinned there and the step is re-solved on that face (a second
+  eigendecomposition), and a projected Cauchy step guarantees descent when projection still spoils it.
 * The multipliers are updated (λ ← λ + ρ c_eq, μ ← max(0, μ + ρ c_in)) as soon as the inner stationarity
   has dropped by ``inner_rtol`` since the last update, or after ``max_inner`` steps; the penalty grows by
-  ``penalty_growth`` when the constraint violation did not shrink by ``feasibility_decrease``. The update
-  is folded into the next step (the constraint-curvature part of the Hessian is one step old there), so
-  every iteration costs exactly one derivative evaluation and one n × n factorisation.
+  ``penalty_growth`` when, after a real inner solve, the violation did not shrink by
+  ``feasibility_decrease``. The update is folded into the next step (the constraint-curvature part of the
+  Hessian is one step old there), so every iteration costs exactly one derivative evaluation and two
+  n × n eigendecompositions, whatever happens.
 
 Why this and not SQP or an interior-point method: the cost of an iteration is fixed and small (no QP
 subproblem, no active-set changes, no (n + m)-sized KKT system with inertia correction), nonconvex and
 temporarily infeasible problems are handled by the penalty, the multipliers make an exact warm start for
 the next re-plan of the same ball (online corrections at 25–50 Hz), and the same code runs per ball under
-``vmap`` on a GPU. Exact Hessians keep the iteration count low (≈ 10–30 for the strike problems), which is
-what the latency budget depends on.
+``vmap`` on a GPU. Exact Hessians keep the iteration count low (≈ 10–15 for strike-like problems with 15
+variables, 9 equalities and 28 inequalities; 10–30 for the Hock–Schittkowski tests), which is what the
+latency budget depends on.
 
 Loop: ``lax.while_loop`` with a per-problem ``done`` flag. Alone (the single-ball latency case) it stops as
 soon as the problem converges; under ``vmap`` JAX runs it until every element is done, freezing the finished
@@ -72,10 +78,6 @@ class Status(enum.IntEnum):
     INVALID = 3  # non-finite input, objective or derivatives at x0, or marked invalid by the caller
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=[
-    "max_iterations", "grad_tol", "feasibility_tol", "penalty", "penalty_growth", "penalty_max",
-    "feasibility_decrease", "inner_rtol", "max_inner", "trust_radius", "max_radius", "multiplier_max",
-])  # fmt: skip
 @dataclasses.dataclass(frozen=True)
 class SolverConfig:
     """Static solver settings (hashable: a ``jit`` static argument, or a pytree without leaves).
@@ -96,6 +98,8 @@ class SolverConfig:
       trust_radius: initial trust-region radius, in the units of x (Euclidean norm).
       max_radius: largest trust-region radius.
       multiplier_max: safeguard |λ|, μ ≤ multiplier_max.
+      check_args: a NaN anywhere in the floating-point leaves of ``args`` makes the problem INVALID (turn
+        off for args that legitimately hold NaN, e.g. as padding).
     """
 
     max_iterations: int = 50
@@ -110,6 +114,13 @@ class SolverConfig:
     trust_radius: float = 1.0
     max_radius: float = 1e3
     multiplier_max: float = 1e10
+    check_args: bool = True
+
+
+# A pytree without leaves, so a config can also travel through jit as an ordinary argument.
+jax.tree_util.register_dataclass(
+    SolverConfig, data_fields=[], meta_fields=[f.name for f in dataclasses.fields(SolverConfig)]
+)
 
 
 class Multipliers(NamedTuple):
@@ -306,15 +317,17 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     at_lower, at_upper = p.x <= lower, p.x >= upper
     held0 = (at_lower & (grad > 0.0)) | (at_upper & (grad < 0.0))
 
-    def solve_on_face(_, carry):  # two passes; a loop so that the code is compiled once
-        held, s_pinned, _, _, _ = carry
+    def solve_on_face(carry):  # at most two passes; the second only if the first pinned a variable
+        held, s_pinned, _, _, _, k = carry
         d = _trust_region_step(hess, grad + hess @ s_pinned, state.radius, ~held)
         pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
         s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
-        return held | pinned, s_next, d, held, s_pinned
+        return held | pinned, s_next, d, held, s_pinned, jnp.where(jnp.any(pinned), k + 1, 2)
 
     zeros = jnp.zeros_like(p.x)
-    _, _, d, held, s_pinned = lax.fori_loop(0, 2, solve_on_face, (held0, zeros, zeros, held0, zeros))
+    _, _, d, held, s_pinned, _ = lax.while_loop(
+        lambda c: c[-1] < 2, solve_on_face, (held0, zeros, zeros, held0, zeros, jnp.asarray(0))
+    )
     d_ok = jnp.all(jnp.isfinite(d)) & jnp.all(jnp.isfinite(s_pinned))
     s_newton = jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x
     # Safeguard: the projected Cauchy step (steepest descent, model-optimal length, inside the region).
@@ -449,7 +462,9 @@ def solve(
     x_ok = jnp.all(jnp.isfinite(x0))
     x_start = jnp.clip(jnp.where(jnp.isfinite(x0), x0, 0.0), lower, upper)
     x_start = jnp.where(jnp.isfinite(x_start), x_start, 0.0)  # empty box sides (lower > upper) or ±inf
-    ok = jnp.asarray(valid, bool) & x_ok & mult_ok & ~_args_have_nan(args)
+    ok = jnp.asarray(valid, bool) & x_ok & mult_ok
+    if config.check_args:
+        ok = ok & ~_args_have_nan(args)
     placeholder = _Point(  # replaced by the evaluation at x_start in the first iteration
         x=x_start,
         f=jnp.full((), jnp.inf, dtype),
