@@ -1,0 +1,121 @@
+"""The VHP player ([M11] §IV): plane crossing, racket model, IK, status, verified return, four stages."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ttjax
+from ttjax import ball, kinematics, targets
+from ttjax.plan_types import PlanStatus
+from ttjax.players import vhp
+from ttjax.verify import Outcome, verify_plan
+
+P = ttjax.Params()
+Q_LEFT = jnp.array([-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3])
+Y = -0.6
+
+
+def _after_launch(pos, vel, t=0.2):
+    pred = ball.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
+    return pred.pos[-1], pred.vel[-1]
+
+
+NOMINAL = _after_launch([0.4, -4.11, -0.76], [-1.08, 4.80, 3.84])  # left gun, SCIENCE.md §1
+OTHER = _after_launch([0.42, -4.10, -0.75], [-1.05, 4.75, 3.86])
+NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])
+
+
+@pytest.fixture(scope="module")
+def batch():
+    pos = jnp.stack([NOMINAL[0], OTHER[0], NO_BOUNCE[0], jnp.array([jnp.nan, -3.0, -0.5])])
+    vel = jnp.stack([NOMINAL[1], OTHER[1], NO_BOUNCE[1], jnp.array([0.0, 4.0, 2.0])])
+    return pos, vel, vhp.plan_vhp(Q_LEFT, jnp.zeros(7), pos, vel, y_vhp=Y)
+
+
+def test_statuses(batch):
+    _, _, pl = batch
+    status = np.asarray(pl.status)
+    assert list(status) == [
+        PlanStatus.CONVERGED,
+        PlanStatus.CONVERGED,
+        PlanStatus.INVALID_BALL,
+        PlanStatus.INVALID_BALL,
+    ]
+    assert all(bool(jnp.all(jnp.isfinite(a))) for a in (pl.q_f, pl.qd_f, pl.T))
+
+
+@jax.jit
+def _reference(pos, vel):
+    """2 ms prediction, its plane crossing and the racket targets there, for two balls."""
+
+    def one(x, v):
+        pred = ball.predict(x, v, None, P, horizon=1.6)
+        cross = vhp.plane_crossing(pred, Y, P)
+        _, v_des, n_des = vhp.racket_targets(cross.pos, cross.vel, jnp.zeros(3), targets.default_goal(P), 0.6, P)
+        fine = ball.predict(x, v, None, P, dt=2e-4, horizon=1.6, integrator="rk4")
+        after = fine.t > fine.table.time
+        t_fine = fine.t[jnp.argmax(after & (fine.pos[:, 1] >= Y))]
+        return pred.pos[:, 1], pred.table.time, cross.pos, v_des, n_des, t_fine
+
+    return jax.vmap(one)(pos, vel)
+
+
+@pytest.fixture(scope="module")
+def reference(batch):
+    pos, vel, _ = batch
+    return _reference(pos[:2], vel[:2])
+
+
+def test_hitting_time_is_the_plane_crossing_time(batch, reference):
+    _, _, pl = batch
+    path_y, t_bounce, _, _, _, t_fine = reference
+    for i in (0, 1):
+        T = float(pl.T[i])
+        assert T > float(t_bounce[i])  # after the bounce
+        k = int(np.floor(T / 0.002))
+        y0, y1 = float(path_y[i, k]), float(path_y[i, k + 1])
+        assert y0 < Y <= y1  # inside the step that crosses the plane
+        assert abs(y0 + (T - k * 0.002) / 0.002 * (y1 - y0) - Y) < 1e-9
+        assert abs(float(t_fine[i]) - T) < 2e-3  # the 2 ms symplectic path agrees with a fine RK4 one
+
+
+def test_ik_reaches_the_hitting_point_and_normal(batch, reference):
+    _, _, pl = batch
+    _, _, hit, v_des, n_des, _ = reference
+    s = kinematics.racket_state(pl.q_f[:2], pl.qd_f[:2])
+    for i in (0, 1):
+        assert float(jnp.linalg.norm(s.pos[i] - hit[i])) < 1e-3
+        assert 1.0 - float(jnp.dot(pl.face[i] * s.normal[i], n_des[i])) < 1e-3
+        assert float(jnp.linalg.norm(s.vel[i] - v_des[i])) < 1e-2  # q̇_f = J⁺ v_des (64)
+
+
+def test_nominal_plan_verifies_as_returned(batch):
+    pos, vel, pl = batch
+    check = verify_plan(pl, pos, vel, None, P)
+    assert int(check.outcome[0]) == Outcome.RETURNED
+    assert bool(check.limits_ok[0])
+
+
+def test_m11_formulas_equal_the_inverse_model_without_spin_and_friction():
+    bp = P.ball.__class__(racket_friction=0.0)
+    key = jax.random.PRNGKey(0)
+    i = jnp.array([0.5, 4.0, -1.0]) + 0.5 * jax.random.normal(key, (20, 3))
+    o = jnp.array([0.0, -5.0, 1.5]) + 0.5 * jax.random.normal(jax.random.PRNGKey(1), (20, 3))
+    v_m, n_m = vhp.racket_m11(i, o, bp)
+    v_i, n_i = ball.racket_inverse(i, None, o, bp)
+    np.testing.assert_allclose(n_m, n_i, atol=1e-12)
+    np.testing.assert_allclose(v_m, v_i, atol=1e-12)
+    np.testing.assert_allclose(ball.racket_contact(i, None, v_m, n_m, bp), o, atol=1e-12)
+
+
+def test_four_stage_movement_passes_through_the_hit(batch):
+    _, _, pl = batch
+    one = jax.tree.map(lambda a: a[0], pl._replace(multipliers=None))
+    chain = vhp.four_stage(one)
+    q, qd, qdd = vhp.evaluate_four_stage(chain, jnp.stack([0.0, one.T, one.T + one.T_rest]))
+    np.testing.assert_allclose(q[0], one.q0, atol=1e-9)
+    np.testing.assert_allclose(q[1], one.q_f, atol=1e-9)
+    np.testing.assert_allclose(qd[1], one.qd_f, atol=1e-9)
+    np.testing.assert_allclose(q[2], one.q_rest, atol=1e-9)
+    assert float(chain.times[3] - chain.times[2]) == pytest.approx(0.08)
