@@ -22,7 +22,7 @@ class PlanStatus(enum.IntEnum):
     """Why a plan is (not) usable. Stable integer codes: they are written to result files."""
 
     CONVERGED = 0  # solver converged; constraints met within tolerance; dense limit check passed
-    MAX_ITERATIONS = 1  # iteration budget spent before convergence (constraints may still be met)
+    MAX_ITERATIONS = 1  # budget spent before optimality was certified; constraints and limits are met
     INFEASIBLE = 2  # constraint violation above tolerance, or a joint limit crossed along the trajectory
     INVALID_BALL = 3  # no legal bounce on the robot's court, ball never within reach, or non-finite input
 
@@ -65,8 +65,9 @@ class Plan(NamedTuple):
 
     @property
     def ok(self) -> jax.Array:
-        """Whether the plan may be executed (status CONVERGED)."""
-        return self.status == PlanStatus.CONVERGED
+        """Whether the plan may be executed: constraints and limits met (CONVERGED, or MAX_ITERATIONS, whose
+        constraints are met but whose optimality was not certified within the budget)."""
+        return (self.status == PlanStatus.CONVERGED) | (self.status == PlanStatus.MAX_ITERATIONS)
 
     def segments(self) -> tuple[trajectory.Cubic, trajectory.Cubic]:
         """The strike and return cubics."""

@@ -48,7 +48,10 @@ class PlannerConfig:
       t_land: default T_land of the Focused Player, s.
       limit_samples: points per segment of the dense joint-limit check.
       limit_tolerance: violation allowed by the dense check, as a fraction of each limit (positions: rad).
-      solver: the augmented-Lagrangian configuration.
+      defensive_iterations: iteration budget of the Defensive Player, whose landing constraints through the
+        return flight need about twice the Focused Player's iterations (measured: 50–150 vs 25–50).
+      solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget). Tolerance 1e-4: 0.1 mm on the racket position,
+        1 mm/s on its velocity, 1e-4 of a limit — far inside what the ball can tell apart.
     """
 
     horizon: float = 1.6
@@ -58,7 +61,10 @@ class PlannerConfig:
     t_land: float = 0.6
     limit_samples: int = 100
     limit_tolerance: float = 1e-3
-    solver: solve.SolverConfig = dataclasses.field(default_factory=solve.SolverConfig)
+    solver: solve.SolverConfig = dataclasses.field(
+        default_factory=lambda: solve.SolverConfig(max_iterations=80, grad_tol=1e-4, feasibility_tol=1e-4)
+    )
+    defensive_iterations: int = 150
 
 
 _PROBLEMS = {
@@ -179,6 +185,9 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
     _check_player(player)
     problem = prep.problem
     objective, eq, ineq = _PROBLEMS[player]
+    solver_config = config.solver
+    if player == "defensive":
+        solver_config = dataclasses.replace(solver_config, max_iterations=config.defensive_iterations)
     sol = solve.solve(
         objective,
         prep.x0,
@@ -186,7 +195,7 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
         eq=eq,
         ineq=ineq,
         bounds=common.bounds(problem),
-        config=config.solver,
+        config=solver_config,
         multipliers=prep.multipliers,
         valid=prep.valid,
     )

@@ -49,11 +49,11 @@ def _return(x: jax.Array, p: StrikeProblem) -> ballmod.ReturnFlight:
     return ballmod.return_flight(b, bv, p.spin, vel, normal, p.params)
 
 
-def _landing_box(p: StrikeProblem, dtype):
+def _landing_box(p: StrikeProblem, dtype, margin: float = LANDING_MARGIN):
     t = p.params.table
-    half = 0.5 * t.width - LANDING_MARGIN
-    lo = jnp.array([t.x_center - half, t.y_far + LANDING_MARGIN], dtype)
-    hi = jnp.array([t.x_center + half, t.y_net - LANDING_MARGIN], dtype)
+    half = 0.5 * t.width - margin
+    lo = jnp.array([t.x_center - half, t.y_far + margin], dtype)
+    hi = jnp.array([t.x_center + half, t.y_net - margin], dtype)
     return lo, hi
 
 
@@ -65,7 +65,9 @@ def _hit_residual(x: jax.Array, p: StrikeProblem) -> jax.Array:
 
 def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
     rf = _return(x, p)
-    lo, hi = _landing_box(p, x.dtype)
+    # φ_land: squared distance to the whole court. The margin lives in the constraints only, so φ_land is
+    # zero (and smooth) where the solutions lie, on the margin's boundary.
+    lo, hi = _landing_box(p, x.dtype, margin=0.0)
     land = rf.landing.pos[:2]
     phi_land = jnp.sum(jnp.maximum(lo - land, 0.0) ** 2 + jnp.maximum(land - hi, 0.0) ** 2)
     phi_hit = jnp.sum(_hit_residual(x, p) ** 2)

@@ -1,0 +1,157 @@
+"""Strike planning: constraints met by solved plans, statuses of invalid balls, batching, warm starts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ttjax
+from ttjax import ball, kinematics, targets
+from ttjax.plan_types import PlanStatus
+from ttjax.planner import PlannerConfig, compile_planner, plan
+from ttjax.players import focused
+from ttjax.verify import Outcome, verify_plan
+
+P = ttjax.Params()
+Q_CENTRE = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
+
+
+def _after_launch(pos, vel, t=0.2):
+    pred = ball.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
+    return pred.pos[-1], pred.vel[-1]
+
+
+BALL_A = _after_launch([0.0, -4.11, -0.76], [0.0, 4.0, 3.84])
+BALL_B = _after_launch([0.05, -4.11, -0.74], [0.1, 4.1, 3.80])
+NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])  # flies past the table
+
+
+@pytest.fixture(scope="module")
+def focused_batch():
+    pos = jnp.stack([BALL_A[0], jnp.array([jnp.nan, -3.0, -0.5]), NO_BOUNCE[0], BALL_B[0]])
+    vel = jnp.stack([BALL_A[1], jnp.array([0.0, 4.0, 2.0]), NO_BOUNCE[1], BALL_B[1]])
+    return pos, vel, plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused")
+
+
+def test_invalid_balls_get_their_status_and_no_nan(focused_batch):
+    _, _, pl = focused_batch
+    status = np.asarray(pl.status)
+    assert status[1] == PlanStatus.INVALID_BALL  # NaN input
+    assert status[2] == PlanStatus.INVALID_BALL  # no bounce on the robot's court
+    assert bool(pl.ok[0]) and bool(pl.ok[3])
+    for leaf in jax.tree.leaves(pl._replace(cost=jnp.zeros(4), eq_violation=jnp.zeros(4), ineq_violation=jnp.zeros(4))):
+        assert bool(jnp.all(jnp.isfinite(leaf)))
+
+
+def test_solved_focused_plan_meets_the_racket_constraints(focused_batch):
+    pos, vel, pl = focused_batch
+    goal = targets.default_goal(P)
+    for i in (0, 3):
+        pred = ball.predict(pos[i], vel[i], None, P, horizon=1.6)
+        T = pl.T[i]
+        k = int(jnp.round(T / 0.002))
+        b = pred.pos[k] + (T - pred.t[k]) * pred.vel[k]
+        s = kinematics.racket_state(pl.q_f[i], pl.qd_f[i])
+        assert float(jnp.linalg.norm(s.pos - b)) < 2e-3  # (31): racket at the ball (2 ms path, interpolated)
+        o = targets.outgoing_velocity(b, None, goal, 0.6, P)
+        v_des, n_des = ball.racket_inverse(pred.vel[k], None, o, P.ball)
+        assert float(jnp.linalg.norm(pl.face[i] * s.normal - n_des)) < 2e-2  # (32)
+        assert float(jnp.linalg.norm(s.vel - v_des)) < 5e-2  # (33)
+        # the equality residuals the solver saw are within its tolerance
+        assert float(pl.eq_violation[i]) < 1e-4
+
+
+def test_focused_plans_verify_as_returned_near_the_goal(focused_batch):
+    pos, vel, pl = focused_batch
+    check = verify_plan(pl, pos, vel, None, P)
+    outcome = np.asarray(check.outcome)
+    assert outcome[2] == Outcome.NOT_VALID
+    for i in (0, 3):
+        assert outcome[i] == Outcome.RETURNED
+        assert bool(check.limits_ok[i])
+        assert float(jnp.linalg.norm(check.landing[i, :2] - targets.default_goal(P)[:2])) < 0.1
+        assert float(check.offset[i]) < 0.02
+
+
+def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_batch):
+    pos, vel, pl = focused_batch
+    single = [plan(Q_CENTRE[None], jnp.zeros((1, 7)), pos[i][None], vel[i][None], player="focused") for i in (0, 3)]
+    for j, i in enumerate((0, 3)):
+        np.testing.assert_allclose(single[j].q_f[0], pl.q_f[i], atol=1e-8)
+        np.testing.assert_allclose(single[j].T[0], pl.T[i], atol=1e-10)
+    again = plan(Q_CENTRE[None], jnp.zeros((1, 7)), pos[0][None], vel[0][None], player="focused", init=single[0])
+    assert bool(again.ok[0])
+    assert int(again.iterations[0]) < int(single[0].iterations[0])
+    np.testing.assert_allclose(again.T, single[0].T, atol=1e-3)
+
+
+def test_defensive_plan_lands_on_the_opponents_court():
+    pos = jnp.stack([BALL_A[0], BALL_B[0]])
+    vel = jnp.stack([BALL_A[1], BALL_B[1]])
+    pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
+    assert bool(jnp.all(pl.ok)), pl.status
+    check = verify_plan(pl, pos, vel, None, P)
+    assert bool(jnp.all(check.outcome == Outcome.RETURNED)), check.outcome
+    assert bool(jnp.all(ball.court_side(check.landing, P.table) == -1))
+
+
+def test_bad_arguments_raise_named_errors():
+    with pytest.raises(ValueError, match="player"):
+        plan(Q_CENTRE, jnp.zeros(7), BALL_A[0], BALL_A[1], player="smash")
+    with pytest.raises(ValueError, match="q0"):
+        plan(jnp.zeros(6), jnp.zeros(7), BALL_A[0], BALL_A[1])
+    with pytest.raises(ValueError, match="ball_vel"):
+        plan(Q_CENTRE, jnp.zeros(7), BALL_A[0], jnp.zeros(2))
+
+
+def test_focused_problem_equalities_are_zero_at_a_constructed_solution():
+    # Build x from the kinematics so that (31–33) hold exactly for a fake path: residual must vanish.
+    from ttjax.players import common
+
+    q_f = Q_CENTRE + 0.1
+    qd_f = jnp.linspace(-1.0, 1.0, 7)
+    s = kinematics.racket_state(q_f, qd_f)
+    K = 20
+    tab = targets.HitTable(
+        jnp.asarray(0.01),
+        jnp.broadcast_to(s.pos, (K, 3)),
+        jnp.zeros((K, 3)),
+        jnp.zeros((K, 3)),
+        jnp.broadcast_to(s.vel, (K, 3)),
+        jnp.broadcast_to(s.normal, (K, 3)),
+    )
+    prob = common.StrikeProblem(
+        Q_CENTRE,
+        jnp.zeros(7),
+        Q_CENTRE,
+        jnp.asarray(1.0),
+        tab,
+        jnp.zeros(3),
+        jnp.asarray(0.05),
+        jnp.asarray(0.15),
+        jnp.asarray(1.0),
+        jnp.ones(7),
+        P,
+    )
+    x = common.join(q_f, qd_f, jnp.asarray(0.1))
+    np.testing.assert_allclose(focused.equalities(x, prob), 0.0, atol=1e-12)
+    assert float(jnp.max(jnp.abs(focused.equalities(x + 0.01, prob)))) > 1e-3
+
+
+def test_compile_planner_runs_without_recompiling():
+    planner = compile_planner(1, player="focused", config=PlannerConfig())
+    z3 = jnp.zeros((1, 3))
+    out = planner(
+        Q_CENTRE[None],
+        jnp.zeros((1, 7)),
+        BALL_A[0][None],
+        BALL_A[1][None],
+        z3,
+        targets.default_goal(P)[None],
+        jnp.array([0.6]),
+        P,
+        Q_CENTRE[None],
+    )
+    assert bool(out.ok[0])
+    with pytest.raises(Exception):  # a compiled executable refuses other shapes instead of recompiling
+        planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
