@@ -153,5 +153,5 @@ def test_compile_planner_runs_without_recompiling():
         Q_CENTRE[None],
     )
     assert bool(out.ok[0])
-    with pytest.raises(Exception):  # a compiled executable refuses other shapes instead of recompiling
+    with pytest.raises((TypeError, ValueError)):  # a compiled executable refuses other shapes
         planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
