@@ -24,12 +24,20 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import ball as ballmod
-from ttjax import kinematics, solve
+from ttjax import kinematics, solve, trajectory
 from ttjax.params import Params
-from ttjax.plan_types import PlanStatus
+from ttjax.plan_types import Plan, PlanStatus
 from ttjax.players import vhp
 
-__all__ = ["rest_objective", "rest_constraint", "path_point", "rest_posture", "rest_postures", "REST_SOLVER"]
+__all__ = [
+    "rest_objective",
+    "rest_constraint",
+    "path_point",
+    "rest_posture",
+    "rest_postures",
+    "with_rest_posture",
+    "REST_SOLVER",
+]
 
 REST_SOLVER = solve.SolverConfig(max_iterations=60, grad_tol=1e-6, feasibility_tol=1e-6)
 """Solver settings of the rest-posture problem."""
@@ -113,3 +121,38 @@ def rest_postures(
 ) -> tuple[jax.Array, jax.Array]:
     """``rest_posture`` for a batch: q_f (B, 7), path_points (B, 3) or (B, K, 3) → ((B, 7), (B,))."""
     return jax.vmap(lambda q, p: rest_posture(q, p, params, config=config))(q_f, path_points)
+
+
+@partial(jax.jit, static_argnames=("config", "horizon", "samples"))
+def with_rest_posture(
+    plan: Plan,
+    ball_pos: jax.Array,
+    ball_vel: jax.Array,
+    spin: jax.Array,
+    params: Params,
+    y_plane: jax.Array | float = vhp.Y_VHP,
+    *,
+    config: solve.SolverConfig = REST_SOLVER,
+    horizon: float = 1.6,
+    samples: int = 100,
+) -> tuple[Plan, jax.Array]:
+    """Replace a batch of plans' rest postures (B,) by the optimised ones of [K18] (59–63).
+
+    The path point is the crossing of y = ``y_plane`` by the current ball's predicted path (ball_pos,
+    ball_vel, spin (B, 3): the state the plans were made for). A plan keeps its old rest posture where the
+    optimisation fails or the new return cubic crosses a joint limit (checked at ``samples`` points).
+    Returns (plans, rest status (B,) as ``PlanStatus`` codes; CONVERGED where the posture was replaced).
+    """
+
+    def one(pl: Plan, x, v, w):
+        pred = ballmod.predict(x, v, w, params, horizon=horizon)
+        point, valid = path_point(pred, params, y_plane)
+        q_rest, status = rest_posture(pl.q_f, jnp.where(valid, point, jnp.nan), params, config=config)
+        ret = trajectory.cubic(pl.q_f, pl.qd_f, q_rest, jnp.zeros_like(q_rest), pl.T_rest)
+        ok = (status == PlanStatus.CONVERGED) & vhp.cubic_limits_ok(ret, params.wam, samples)
+        status = jnp.where((status == PlanStatus.CONVERGED) & ~ok, PlanStatus.INFEASIBLE, status)
+        return pl._replace(q_rest=jnp.where(ok, q_rest, pl.q_rest)), status.astype(jnp.int32)
+
+    mult = plan.multipliers
+    out, status = jax.vmap(one)(plan._replace(multipliers=None), ball_pos, ball_vel, spin)
+    return out._replace(multipliers=mult), status

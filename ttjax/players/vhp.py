@@ -50,6 +50,7 @@ __all__ = [
     "four_stage",
     "evaluate_four_stage",
     "chain_limits_ok",
+    "cubic_limits_ok",
     "Y_VHP",
 ]
 
@@ -202,7 +203,8 @@ def _finite(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
     return jnp.where(ok, a, fallback), ok
 
 
-def _cubic_limits_ok(c: trajectory.Cubic, wam: WAMParams, samples: int, tol: float) -> jax.Array:
+def cubic_limits_ok(c: trajectory.Cubic, wam: WAMParams, samples: int = 100, tol: float = 1e-3) -> jax.Array:
+    """Joint positions, speeds and accelerations within limits at ``samples`` points of a cubic (unbatched)."""
     u = jnp.linspace(0.0, 1.0, samples, dtype=c.T.dtype)
     q, qd, qdd = trajectory.evaluate(c, u[:, None] * c.T)
     return (
@@ -266,7 +268,7 @@ def plan_one_vhp(
 
     strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T, q_rest, T_rest)
     tol = config.limit_tolerance
-    limits_ok = _cubic_limits_ok(strike, params.wam, config.limit_samples, tol) & _cubic_limits_ok(
+    limits_ok = cubic_limits_ok(strike, params.wam, config.limit_samples, tol) & cubic_limits_ok(
         ret, params.wam, config.limit_samples, tol
     )
     excess = lambda c: jnp.max(jnp.stack([jnp.max(m) for m in trajectory.limit_violations(c, params.wam)]))
@@ -299,7 +301,9 @@ def plan_one_vhp(
 
 @partial(jax.jit, static_argnames=("config", "vhp"))
 def _plan_vhp_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, y_vhp, *, config, vhp):
-    one = lambda a, b, c, d, e, f, g, h, y: plan_one_vhp(a, b, c, d, e, f, g, params, h, y_vhp=y, config=config, vhp=vhp)
+    one = lambda a, b, c, d, e, f, g, h, y: plan_one_vhp(
+        a, b, c, d, e, f, g, params, h, y_vhp=y, config=config, vhp=vhp
+    )
     return jax.vmap(one)(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, y_vhp)
 
 
