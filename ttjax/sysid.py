@@ -393,7 +393,7 @@ def fit(
         jnp.asarray(free),
         config,
     )
-    z, theta, e, w = (np.asarray(a)[:n_trials] for a in (z, theta, e, w))
+    z, e, w = (np.asarray(a)[:n_trials] for a in (z, e, w))
     theta = np.asarray(theta)
     sigma, schur = float(sigma), np.asarray(schur)
     mask_n = np.asarray(trials.mask, bool)

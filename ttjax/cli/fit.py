@@ -1,14 +1,142 @@
-"""`ttjax fit`."""
+"""`ttjax fit DATA...`: estimate ball-model parameters from recorded trials ([K18] App. A, ``ttjax.sysid``)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import typer
 
-from ttjax.cli import app
+from ttjax.cli import app, configure_jax
+
+_SYMBOLS = {
+    "ball.drag": "C_D",
+    "ball.lift": "C_L",
+    "ball.gravity": "g",
+    "ball.table_friction": "μ_t",
+    "ball.table_restitution": "ε_t",
+    "table.z": "z_T",
+    "ball.racket_friction": "κ",
+    "ball.racket_restitution": "ε_r",
+}
+
+
+_DATA = typer.Argument(..., help="Trial files (.csv, .npz, .mat, .h5).")
+_MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
+_CONFIG = typer.Option(None, "--config", help="Frame TOML of the recording (ttjax.io.load_frame).")
+_PARAMS = typer.Option(None, "--params", help="Base parameters TOML/JSON (start and fixed values).")
+_OUT = typer.Option(Path("fit-results"), "--out", help="Output folder.")
+_PLOTS = typer.Option(True, "--plots/--no-plots", help="Write PNG plots.")
 
 
 @app.command("fit")
-def fit() -> None:
-    """Not available yet in this version."""
-    typer.echo("ttjax fit: not available yet in this version", err=True)
-    raise typer.Exit(2)
+def fit(
+    data: list[Path] = _DATA,
+    model: str = _MODEL,
+    config: Path | None = _CONFIG,
+    params: Path | None = _PARAMS,
+    out: Path = _OUT,
+    plots: bool = _PLOTS,
+) -> None:
+    """Fit C_D, g, μ_t, ε_t, z_T (and κ, ε_r with racket data) to the raw observations; write params.toml,
+    fit.json and plots."""
+    configure_jax(True)
+    from rich.console import Console
+    from rich.table import Table
+
+    from ttjax.io import DataError, load_many
+    from ttjax.params import Params, ParamsError, load_params, save_params
+
+    console = Console()
+    try:
+        base = load_params(params) if params is not None else Params()
+        with console.status("loading trials"):
+            trials = load_many(data, frame=config)
+    except (DataError, ParamsError) as e:
+        console.print(f"[red]error:[/red] {e}", highlight=False)
+        raise typer.Exit(2) from None
+    if model not in ("flight", "bounce", "racket", "all"):
+        console.print(f"[red]error:[/red] --model: unknown {model!r} (expected flight, bounce, racket or all)")
+        raise typer.Exit(2)
+
+    from ttjax import sysid
+
+    with console.status(f"fitting {trials.n_trials} trials (model {model!r}; the first run compiles)"):
+        result = sysid.fit(trials, model=model, params=base)
+
+    table = Table(
+        title=f"ttjax fit — {trials.n_trials} trials, {result.n_obs} observations, σ = {result.sigma * 1e3:.1f} mm"
+    )
+    for c in ("parameter", "estimate", "± SE", "base", "note"):
+        table.add_column(c, justify="right" if c not in ("parameter", "note") else "left")
+    for i, name in enumerate(result.names):
+        se = result.stderr[i]
+        table.add_row(
+            f"{_SYMBOLS[name]} ({name})",
+            f"{result.estimate[i]:.5g}",
+            f"{se:.2g}" if result.free[i] and se == se else "fixed",
+            f"{result.base[i]:.5g}",
+            "; ".join(result.flags.get(name, [])),
+        )
+    console.print(table)
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_params(result.params, out / "params.toml")
+    record = result.to_dict()
+    record["data"] = [str(p) for p in data]
+    record["trial_names"] = list(trials.names)
+    if plots:
+        with console.status("prediction error versus observed balls; plots"):
+            record["prediction_error"] = _plots(trials, result, base, out)
+    (out / "fit.json").write_text(json.dumps(record, indent=2) + "\n")
+    console.print(f"wrote {out / 'params.toml'}, {out / 'fit.json'}" + (", plots" if plots else ""))
+
+
+def _plots(trials, result, base, out: Path) -> dict:
+    """Observed vs fitted trajectories, residuals, and prediction error vs observed balls ([K18] Fig. 10)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ttjax.filter import predict_rest
+    from ttjax.sysid import FitConfig
+
+    pos, mask, t = np.asarray(trials.pos), np.asarray(trials.mask, bool), np.asarray(trials.t)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for i in range(min(trials.n_trials, 8)):
+        m = mask[i]
+        (line,) = axes[0].plot(pos[i, m, 1], pos[i, m, 2], ".", ms=3)
+        axes[0].plot(result.fitted[i, m, 1], result.fitted[i, m, 2], "-", color=line.get_color(), lw=1)
+        axes[1].plot(pos[i, m, 0], pos[i, m, 1], ".", ms=3, color=line.get_color())
+        axes[1].plot(result.fitted[i, m, 0], result.fitted[i, m, 1], "-", color=line.get_color(), lw=1)
+    axes[0].set(xlabel="y (m)", ylabel="z (m)", title="observed (dots) and fitted (lines)")
+    axes[1].set(xlabel="x (m)", ylabel="y (m)", title="top view")
+    fig.tight_layout()
+    fig.savefig(out / "trajectories.png", dpi=110)
+    plt.close(fig)
+
+    res = np.linalg.norm(pos - result.fitted, axis=-1)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i in range(trials.n_trials):
+        m = mask[i]
+        ax.plot(t[i, m], res[i, m] * 1e3, ".", ms=3)
+    ax.set(xlabel="t (s)", ylabel="|residual| (mm)", yscale="log", title="residuals (outliers far above)")
+    fig.tight_layout()
+    fig.savefig(out / "residuals.png", dpi=110)
+    plt.close(fig)
+
+    cfg = FitConfig().init
+    ks = [k for k in (4, 6, 8, 12, 16, 20, 25, 30) if k < int(np.min(np.asarray(trials.lengths)))]
+    fitted = [float(np.mean(predict_rest(trials, result.params, k, cfg))) for k in ks]
+    default = [float(np.mean(predict_rest(trials, base, k, cfg))) for k in ks]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(ks, np.array(fitted) * 100, "o-", label="fitted parameters")
+    ax.plot(ks, np.array(default) * 100, "s--", label="base parameters")
+    ax.set(xlabel="observed balls k", ylabel="mean prediction error of the rest (cm)", title="cf. [K18] Fig. 10")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "prediction_error.png", dpi=110)
+    plt.close(fig)
+    return {"k": ks, "fitted_m": fitted, "base_m": default}
