@@ -53,7 +53,7 @@ def _reference(pos, vel):
         pred = ball.predict(x, v, None, P, horizon=1.6)
         cross = vhp.plane_crossing(pred, Y, P)
         _, v_des, n_des = vhp.racket_targets(cross.pos, cross.vel, jnp.zeros(3), targets.default_goal(P), 0.6, P)
-        fine = ball.predict(x, v, None, P, dt=2e-4, horizon=1.6, integrator="rk4")
+        fine = ball.predict(x, v, None, P, dt=5e-4, horizon=1.6, integrator="rk4")
         after = fine.t > fine.table.time
         t_fine = fine.t[jnp.argmax(after & (fine.pos[:, 1] >= Y))]
         return pred.pos[:, 1], pred.table.time, cross.pos, v_des, n_des, t_fine

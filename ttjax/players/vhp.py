@@ -191,11 +191,11 @@ def hitting_posture(
             iterations=config.refine_iterations,
         )
 
-    res_p, res_m = attempt(1.0), attempt(-1.0)
-    score = lambda r: r.pos_error + 0.2 * r.normal_error + 1e-4 * jnp.sum((r.q - comfort) ** 2)
-    use_p = score(res_p) <= score(res_m)
-    res = jax.tree.map(lambda a, b: jnp.where(use_p, a, b), res_p, res_m)
-    return res, jnp.where(use_p, 1.0, -1.0).astype(target_pos.dtype)
+    faces = jnp.array([1.0, -1.0], target_pos.dtype)
+    both = jax.vmap(attempt)(faces)  # one compiled IK loop for both faces
+    score = both.pos_error + 0.2 * both.normal_error + 1e-4 * jnp.sum((both.q - comfort) ** 2, axis=-1)
+    best = jnp.argmin(score)
+    return jax.tree.map(lambda a: a[best], both), faces[best]
 
 
 def _finite(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
