@@ -72,20 +72,27 @@ def _verify_one(plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float,
     d = jnp.sum(rel * normal, axis=-1)
     r_b, r_r = params.ball.ball_radius, params.ball.racket_radius
 
-    # entering the slab 0 ≤ d ≤ r_B from the front, during the strike, before the ball rests on the floor
+    # entering the slab 0 ≤ d ≤ r_B from the front, during the strike, before the ball rests on the floor;
+    # every step's crossing is interpolated, and only crossings inside the disc count: the racket's plane
+    # sweeping past a distant ball is no contact.
     enters = (d[:-1] > r_b) & (d[1:] <= r_b) & (d[1:] >= -r_b) & (t[1:] <= plan.T + 0.1)
     enters = enters & ~(pred.floor.occurred & (t[1:] > pred.floor.time))
-    k = jnp.argmax(enters)
+    den = d[:-1] - d[1:]
+    tau = jnp.clip((d[:-1] - r_b) / jnp.where(den != 0, den, 1.0), 0.0, 1.0)[:, None]
+    lerp = lambda a: a[:-1] + tau * (a[1:] - a[:-1])
+    b_all, bv_all = lerp(pred.pos), lerp(pred.vel)
+    r_all, rv_all = lerp(state.pos), lerp(state.vel)
+    n_all = lerp(normal)
+    n_all = n_all / jnp.linalg.norm(n_all, axis=-1, keepdims=True)
+    rel_all = b_all - r_all
+    offsets = jnp.linalg.norm(rel_all - jnp.sum(rel_all * n_all, -1, keepdims=True) * n_all, axis=-1)
+    contact = enters & (offsets <= r_r)
+    k = jnp.where(jnp.any(contact), jnp.argmax(contact), jnp.argmax(enters))
     any_cross = jnp.any(enters)
-    tau = jnp.clip((d[k] - r_b) / jnp.where(d[k] != d[k + 1], d[k] - d[k + 1], 1.0), 0.0, 1.0)
-    lerp = lambda a: a[k] + tau * (a[k + 1] - a[k])
-    b, bv = lerp(pred.pos), lerp(pred.vel)
-    r, rv = lerp(state.pos), lerp(state.vel)
-    n = lerp(normal)
-    n = n / jnp.linalg.norm(n)
-    rel_c = b - r
-    offset = jnp.linalg.norm(rel_c - jnp.dot(rel_c, n) * n)
-    hit = any_cross & (offset <= r_r) & pred.bounced
+    b, bv, rv, n = b_all[k], bv_all[k], rv_all[k], n_all[k]
+    offset = jnp.where(jnp.any(contact), offsets[k], jnp.min(jnp.where(enters, offsets, jnp.inf)))
+    hit = jnp.any(contact) & pred.bounced
+    tau = tau[k, 0]
 
     vel_out = ballmod.racket_contact(bv, spin, rv, n, params.ball)
     _, landing, net, _, _ = ballmod._fly(b, vel_out, spin, params, dt, int(round(1.5 / dt)), "symplectic", False, False)
