@@ -34,7 +34,25 @@ _ATTRS = {
     "fit": ("ttjax.sysid", "fit"),
     "simulate": ("ttjax.sim", "simulate"),
 }
-_SUBMODULES = {"ball", "kinematics", "params", "trajectory", "planner", "solve", "filter", "io", "sysid", "sim"}
+_SUBMODULES = {
+    "ball",
+    "kinematics",
+    "params",
+    "trajectory",
+    "planner",
+    "solve",
+    "filter",
+    "io",
+    "sysid",
+    "sim",
+    "scene",
+    "verify",
+    "ik",
+    "targets",
+    "players",
+    "warmstart",
+    "plan_types",
+}
 
 
 def __getattr__(name: str) -> Any:
