@@ -30,8 +30,8 @@ from ttjax.players import common, defensive, focused
 
 __all__ = ["PlannerConfig", "plan", "plan_one", "compile_planner", "Plan", "PlanStatus", "PLAYERS"]
 
-Player = Literal["focused", "defensive"]
-PLAYERS = ("focused", "defensive")
+Player = Literal["focused", "defensive", "vhp"]
+PLAYERS = ("focused", "defensive", "vhp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,9 +73,11 @@ _PROBLEMS = {
 }
 
 
-def _check_player(player: str) -> None:
-    if player not in _PROBLEMS:
+def _check_player(player: str, optimising: bool = False) -> None:
+    if player not in PLAYERS:
         raise ValueError(f"player: unknown {player!r} (expected one of {', '.join(PLAYERS)})")
+    if optimising and player not in _PROBLEMS:
+        raise ValueError(f"player: {player!r} is solved in closed form; use ttjax.players.vhp for it")
 
 
 def _coarse(pred: ballmod.Prediction, stride: int) -> ballmod.Prediction:
@@ -182,7 +184,7 @@ def prepare(
 
 def solve_prepared(prep: Prepared, *, player: Player = "focused", config: PlannerConfig = PlannerConfig()) -> Plan:
     """Steps 5–6 for one ball: solve the player's problem and set the status (dense limit check)."""
-    _check_player(player)
+    _check_player(player, optimising=True)
     problem = prep.problem
     objective, eq, ineq = _PROBLEMS[player]
     solver_config = config.solver
@@ -254,6 +256,10 @@ def plan_one(
     from this plan's start: shift it by the time elapsed since the previous plan was made).
     """
     _check_player(player)
+    if player == "vhp":
+        from ttjax.players import vhp
+
+        return vhp.plan_one_vhp(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, config=config)
     prep = prepare(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init, config=config)
     return solve_prepared(prep, player=player, config=config)
 
@@ -308,7 +314,8 @@ def plan(
     Args:
       q0, qd0: arm state at the start of the strike (..., 7), rad and rad/s.
       ball_pos, ball_vel: ball state now (..., 3), m and m/s, in the frame of SCIENCE.md §1.
-      player: "focused" ([K18] §4.1) or "defensive" (§4.2).
+      player: "focused" ([K18] §4.1), "defensive" (§4.2) or "vhp" (the virtual hitting plane of [M11] §IV
+        at y = −0.6; for other planes and the four-stage movement use ``ttjax.players.vhp.plan_vhp``).
       spin: ball spin (..., 3) rad/s, known to the planner; default none.
       goal: the Focused Player's landing goal b_goal (..., 3); default the centre of the opponent's court.
       t_land: the Focused Player's flight time to the goal T_land (...), s; default ``config.t_land``.
@@ -320,6 +327,21 @@ def plan(
       A ``Plan`` with the broadcast batch shape of the inputs; check ``plan.status`` per ball.
     """
     _check_player(player)
+    if player == "vhp":
+        from ttjax.players import vhp
+
+        return vhp.plan_vhp(
+            q0,
+            qd0,
+            ball_pos,
+            ball_vel,
+            spin=spin,
+            goal=goal,
+            t_land=t_land,
+            q_rest=q_rest,
+            params=params,
+            config=config,
+        )
     params = Params() if params is None else params
     config = PlannerConfig() if config is None else config
     dtype = jnp.result_type(jnp.asarray(ball_pos), float)
@@ -377,7 +399,7 @@ def compile_planner(
     (batch,), a ``Params``, (batch, 7) and, if ``warm_start``, a previous Plan of the same batch (then
     ``init`` is required). Calling it with other shapes or dtypes raises instead of compiling.
     """
-    _check_player(player)
+    _check_player(player, optimising=True)
     config = PlannerConfig() if config is None else config
     params = Params() if params is None else params
     z = lambda *s: jax.ShapeDtypeStruct((batch,) + s, dtype)

@@ -31,7 +31,7 @@ def plan_command(
     pos: str = typer.Option("0,-4.11,-0.76", "--pos", help="Ball position x,y,z (m), robot-base frame."),
     vel: str = typer.Option("0,4.0,3.84", "--vel", help="Ball velocity vx,vy,vz (m/s)."),
     spin: str = typer.Option("0,0,0", "--spin", help="Ball spin wx,wy,wz (rad/s); topspin of 3000 rpm: -314,0,0."),
-    player: str = typer.Option("defensive", "--player", help="focused | defensive."),
+    player: str = typer.Option("defensive", "--player", help="focused | defensive | vhp."),
     goal: str = typer.Option(None, "--goal", help="Focused Player's landing goal x,y,z (default: court centre)."),
     t_land: float = typer.Option(None, "--t-land", help="Focused Player's flight time to the goal, s."),
     posture: str = typer.Option("centre", "--posture", help="Initial posture: right | centre | left, or 7 angles."),
@@ -47,8 +47,8 @@ def plan_command(
     from ttjax.verify import outcome_name, verify_plan
 
     q0 = list(POSTURES[posture]) if posture in POSTURES else _vector(posture, 7, "--posture")
-    if player not in ("focused", "defensive"):
-        raise typer.BadParameter(f"unknown player {player!r} (focused | defensive)", param_hint="--player")
+    if player not in ("focused", "defensive", "vhp"):
+        raise typer.BadParameter(f"unknown player {player!r} (focused | defensive | vhp)", param_hint="--player")
     try:
         params = ttjax.load_params(params_file) if params_file else ttjax.Params()
     except ttjax.ParamsError as e:
