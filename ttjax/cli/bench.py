@@ -75,3 +75,19 @@ def bench_plan(
         repeats=repeats,
         topspin=topspin,
     )
+
+
+_FIT_DATA = typer.Option(None, help="Folder with the recorded trials (default ../shared/data).")
+
+
+@bench_app.command("fit")
+def bench_fit(
+    out: Path = _OUT,
+    trials: int = typer.Option(100, help="Synthetic trials to fit."),
+    data: Path | None = _FIT_DATA,
+) -> None:
+    """Fit time for synthetic trials, recovery errors, real-data estimates vs [K18] Table A.3, held-out error."""
+    configure_jax(True)
+    from ttjax.bench import fit
+
+    fit.run(out=out, n_trials=trials, data=data)
