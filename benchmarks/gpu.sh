@@ -13,8 +13,10 @@ python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 for what in "$@"; do
   case $what in
     ball) python3 -m ttjax bench ball --x32 --batches 1,1000,10000,100000 --out "$OUT" 2>&1 | tee "$OUT/ball.log" ;;
-    plan) python3 -m ttjax bench plan --x64 --latency-balls 0 --success-balls 0 --batches 1,100,1000,10000 \
-            --out "$OUT" 2>&1 | tee "$OUT/plan.log" ;;
+    plan|focused|defensive)
+          players=${what/plan/focused,defensive}
+          python3 -m ttjax bench plan --x64 --players "$players" --latency-balls 0 --success-balls 0 \
+            --batches ${PLAN_BATCHES:-1,1000,10000} --out "$OUT/$what" 2>&1 | tee "$OUT/$what.log" ;;
     sim) python3 -m ttjax bench sim --batches 1024,4096,16384 --steps 150 --out "$OUT" 2>&1 | tee "$OUT/sim.log" ;;
   esac
 done
