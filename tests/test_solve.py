@@ -249,8 +249,9 @@ def test_infeasible_problem():
     sol = jax.tree.map(lambda leaf: leaf[row("infeasible")], zoo())
     assert int(sol.status) == Status.INFEASIBLE
     assert float(sol.ineq_violation) > 0.1
-    assert int(sol.iterations) == CONFIG.max_iterations
+    assert 0 < int(sol.iterations) <= CONFIG.max_iterations  # budget spent, or stalled at rounding level
     assert np.all(np.isfinite(sol.x))
+    np.testing.assert_allclose(sol.x[:2], [1.0, 0.0], atol=0.2)  # near the best compromise between the two
 
 
 def test_non_finite_trial_points_are_rejected():

@@ -45,7 +45,8 @@ soon as the problem converges; under ``vmap`` JAX runs it until every element is
 ones, so a batch costs what its slowest element costs — never more than a ``fori_loop`` over the budget.
 
 Status per problem (``Status``): CONVERGED (KKT conditions within tolerance), MAX_ITERATIONS (budget spent,
-constraints met), INFEASIBLE (budget spent, violation above ``feasibility_tol``), INVALID (non-finite x0,
+or the trust region collapsed at rounding level, with the constraints met), INFEASIBLE (the same, with a
+violation above ``feasibility_tol``), INVALID (non-finite x0,
 multipliers, NaN in args, non-finite objective or derivatives at x0, or ``valid=False`` from the caller:
 nothing is iterated and the finite part of the input is returned).
 """
@@ -82,21 +83,29 @@ class Status(enum.IntEnum):
 class SolverConfig:
     """Static solver settings (hashable: a ``jit`` static argument, or a pytree without leaves).
 
-    Tolerances are absolute, in the units of the problem: scale f and the constraints to O(1).
+    Tolerances are absolute, in the units of the problem: scale f and the constraints to O(1). The defaults
+    suit float64; in float32 use about ``grad_tol=1e-3, feasibility_tol=1e-5`` (the stationarity test
+    sees ρ times the rounding of the constraints), and on a GPU set ``jax_default_matmul_precision`` to
+    "highest" so that the objective and constraints are not evaluated with TF32 products (the solver's
+    own products always run at full precision).
 
     Attributes:
       max_iterations: budget of Newton steps (= derivative evaluations = factorisations) per solve.
       grad_tol: tolerance on ‖∇f + J_eqᵀλ + J_inᵀμ‖∞ (projected on the box).
       feasibility_tol: tolerance on max |c_eq|, max(0, c_in) and the complementarity |min(−c_in, μ)|.
-      penalty: initial penalty ρ (also the smallest accepted from a warm start).
+      penalty: initial penalty ρ (also the smallest one a warm start restarts from).
       penalty_growth: factor applied to ρ when the violation did not decrease enough.
-      penalty_max: cap on ρ.
+      penalty_max: cap on ρ (also capped at 1/√eps of the dtype: 6.7e7 in float64, 2.9e3 in float32).
       feasibility_decrease: required ratio of the violation at successive multiplier updates.
       inner_rtol: update the multipliers once the stationarity of L_A fell by this factor since the last
         update (a loose inner solve: the multipliers are what is wrong early on).
       max_inner: update the multipliers after at most this many Newton steps anyway.
       trust_radius: initial trust-region radius, in the units of x (Euclidean norm).
       max_radius: largest trust-region radius.
+      step_tol: stop (not converged) once the trust region has shrunk below step_tol·(1 + ‖x‖∞), or
+        100 eps of the dtype if larger: the problem cannot be solved more accurately at this precision.
+      warm_penalty_factor: a warm start restarts from ρ = warm_penalty_factor × the previous final ρ (at
+        least ``penalty``): the last ρ was grown for the last digits and makes the new problem stiff.
       multiplier_max: safeguard |λ|, μ ≤ multiplier_max.
       check_args: a NaN anywhere in the floating-point leaves of ``args`` makes the problem INVALID (turn
         off for args that legitimately hold NaN, e.g. as padding).
@@ -113,6 +122,8 @@ class SolverConfig:
     max_inner: int = 6
     trust_radius: float = 1.0
     max_radius: float = 1e3
+    step_tol: float = 1e-12
+    warm_penalty_factor: float = 0.01
     multiplier_max: float = 1e10
     check_args: bool = True
 
@@ -190,6 +201,16 @@ class _State(NamedTuple):
     ok: jax.Array  # False: INVALID
 
 
+def _penalty_cap(config: SolverConfig, dtype) -> float:
+    """ρ ≤ min(penalty_max, 1/√eps): beyond, ρ·(rounding of c) swamps the stationarity test."""
+    return min(config.penalty_max, float(jnp.finfo(dtype).eps) ** -0.5)
+
+
+def _mm(a, b):
+    """Matrix/vector product at full precision (GPUs would otherwise use TF32 for float32)."""
+    return jnp.matmul(a, b, precision=lax.Precision.HIGHEST)
+
+
 def _weights(h, g, lam, mu, rho):
     """Multipliers after a first-order update at (h, g): λ + ρ c_eq and max(0, μ + ρ c_in)."""
     return lam + rho * h, jnp.maximum(mu + rho * g, 0.0)
@@ -198,7 +219,7 @@ def _weights(h, g, lam, mu, rho):
 def _merit(f, h, g, lam, mu, rho):
     """The augmented Lagrangian L_A at a point with values (f, h, g)."""
     shifted = jnp.maximum(mu + rho * g, 0.0)
-    return f + lam @ h + 0.5 * rho * (h @ h) + (shifted @ shifted - mu @ mu) / (2.0 * rho)
+    return f + _mm(lam, h) + 0.5 * rho * _mm(h, h) + (_mm(shifted, shifted) - _mm(mu, mu)) / (2.0 * rho)
 
 
 def _evaluate(fc, x, lam, mu, rho) -> _Point:
@@ -222,9 +243,9 @@ def _point_finite(p: _Point) -> jax.Array:
 def _model(p: _Point, lam, mu, rho):
     """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p)."""
     w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
-    grad = p.df + p.jh.T @ w_h + p.jg.T @ w_g
+    grad = p.df + _mm(p.jh.T, w_h) + _mm(p.jg.T, w_g)
     active = (mu + rho * p.g > 0.0).astype(p.x.dtype)
-    hess = p.hess + rho * (p.jh.T @ p.jh + (p.jg * active[:, None]).T @ p.jg)
+    hess = p.hess + rho * (_mm(p.jh.T, p.jh) + _mm((p.jg * active[:, None]).T, p.jg))
     return grad, hess
 
 
@@ -256,7 +277,7 @@ def _trust_region_step(hess, grad, radius, free, iterations: int = 8):
     h = jnp.where(both, hess, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
     g = jnp.where(free, grad, 0.0)
     lam, q = jnp.linalg.eigh(h)
-    c = q.T @ g
+    c = _mm(q.T, g)
     scale = 1.0 + jnp.max(jnp.abs(lam))
     tiny = jnp.finfo(dtype).eps * scale
     nu_lo = jnp.maximum(0.0, -lam[0])
@@ -273,11 +294,12 @@ def _trust_region_step(hess, grad, radius, free, iterations: int = 8):
         nu_next = nu + p2 / jnp.maximum(q2, jnp.finfo(dtype).tiny) * (pn - radius) / radius
         return jnp.where(pn > radius, jnp.maximum(nu_next, nu), nu)
 
-    nu = lax.fori_loop(0, iterations, newton, nu)
+    for i in range(iterations):  # unrolled: on a GPU a loop would cost a host round trip per step
+        nu = newton(i, nu)
     den = jnp.maximum(lam + nu, tiny)
-    p = -q @ (c / den)
+    p = -_mm(q, c / den)
     # Hard case: inside the region with an indefinite H — go to the boundary along the lowest curvature.
-    pn2 = p @ p
+    pn2 = _mm(p, p)
     hard = (lam[0] < -tiny) & (pn2 < radius**2)
     p = p + jnp.where(hard, jnp.sqrt(jnp.maximum(radius**2 - pn2, 0.0)), 0.0) * q[:, 0]
     return jnp.where(free, p, 0.0)
@@ -303,7 +325,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     grow = solved & (viol > config.feasibility_decrease * state.viol_ref)
     lam = jnp.where(update, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), lam)
     mu = jnp.where(update, jnp.minimum(w_g, config.multiplier_max), mu)
-    rho = jnp.where(update & grow, jnp.minimum(rho * config.penalty_growth, config.penalty_max), rho)
+    rho = jnp.where(update & grow, jnp.minimum(rho * config.penalty_growth, _penalty_cap(config, dtype)), rho)
     viol_ref = jnp.where(update, viol, state.viol_ref)
     inner = jnp.where(update, 0, state.inner)
 
@@ -319,7 +341,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
 
     def solve_on_face(carry):  # at most two passes; the second only if the first pinned a variable
         held, s_pinned, _, _, _, k = carry
-        d = _trust_region_step(hess, grad + hess @ s_pinned, state.radius, ~held)
+        d = _trust_region_step(hess, grad + _mm(hess, s_pinned), state.radius, ~held)
         pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
         s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
         return held | pinned, s_next, d, held, s_pinned, jnp.where(jnp.any(pinned), k + 1, 2)
@@ -332,19 +354,19 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     s_newton = jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x
     # Safeguard: the projected Cauchy step (steepest descent, model-optimal length, inside the region).
     g_free = jnp.where(held0, 0.0, grad)
-    gg, ghg = g_free @ g_free, g_free @ hess @ g_free
+    gg, ghg = _mm(g_free, g_free), _mm(_mm(g_free, hess), g_free)
     t_cauchy = state.radius / jnp.maximum(jnp.sqrt(gg), jnp.finfo(dtype).tiny)
     t_cauchy = jnp.where(ghg > 0.0, jnp.minimum(t_cauchy, gg / jnp.where(ghg > 0.0, ghg, 1.0)), t_cauchy)
     s_cauchy = jnp.clip(p.x - t_cauchy * g_free, lower, upper) - p.x
 
     def model_decrease(s):
-        return -(grad @ s + 0.5 * s @ hess @ s)
+        return -(_mm(grad, s) + 0.5 * _mm(_mm(s, hess), s))
 
     use_newton = d_ok & (model_decrease(s_newton) >= 0.5 * model_decrease(s_cauchy))
     s = jnp.where(use_newton, s_newton, s_cauchy)
     x_trial = jnp.where(first, p.x, p.x + s)
     s = x_trial - p.x
-    s_norm = jnp.sqrt(s @ s)
+    s_norm = jnp.sqrt(_mm(s, s))
     predicted = model_decrease(s)
 
     trial = _evaluate(fc, x_trial, lam, mu, rho)
@@ -362,7 +384,9 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
         jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
     )
     radius = jnp.where(first | ((predicted <= noise) & accept), state.radius, radius)
-    radius = jnp.clip(radius, eps * (1.0 + jnp.max(jnp.abs(p.x))), config.max_radius)
+    x_scale = 1.0 + jnp.max(jnp.abs(p.x))
+    radius = jnp.clip(radius, eps * x_scale, config.max_radius)
+    stall = jnp.maximum(config.step_tol, 100.0 * eps) * x_scale  # no progress possible at this precision
     point = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial, p)
 
     grad, _ = _model(point, lam, mu, rho)
@@ -380,7 +404,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
         stat_ref=jnp.where(first, stat, stat_ref),
         viol_ref=viol_ref,
         k=state.k + 1,
-        done=converged | bad_start,
+        done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,
     )
 
@@ -457,7 +481,8 @@ def solve(
         mult_ok = jnp.all(jnp.isfinite(lam)) & jnp.all(jnp.isfinite(mu)) & jnp.isfinite(rho)
         lam = jnp.where(jnp.isfinite(lam), lam, 0.0)
         mu = jnp.where(jnp.isfinite(mu), jnp.maximum(mu, 0.0), 0.0)
-        rho = jnp.clip(jnp.where(jnp.isfinite(rho), rho, config.penalty), config.penalty, config.penalty_max)
+        rho = jnp.where(jnp.isfinite(rho), config.warm_penalty_factor * rho, config.penalty)
+        rho = jnp.clip(rho, config.penalty, _penalty_cap(config, dtype))
 
     x_ok = jnp.all(jnp.isfinite(x0))
     x_start = jnp.clip(jnp.where(jnp.isfinite(x0), x0, 0.0), lower, upper)
