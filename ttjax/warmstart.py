@@ -9,8 +9,8 @@ ball distribution shifts (Fig. 7b). Here the table is built in seconds by batch-
   its status;
 * ``save_library`` / ``load_library``: NPZ files;
 * ``knn`` / ``knn_init``: neighbours by Euclidean distance of the standardised ball state (position and
-  velocity, each component divided by its standard deviation over the library), among the converged
-  entries; the regression is the inverse-distance-weighted mean of (q_f, q̇_f, T) over the neighbours that
+  velocity, each component divided by its standard deviation over the library), among the usable
+  entries (CONVERGED, or MAX_ITERATIONS with the constraints met); the regression is the inverse-distance-weighted mean of (q_f, q̇_f, T) over the neighbours that
   use the nearest neighbour's racket face (a mean across faces would be meaningless). An exact match returns
   the stored plan. The result is a ``Plan`` to pass as ``init=`` to ``ttjax.plan`` (multipliers None: the
   solver then starts from zero multipliers and its initial penalty), or to execute directly.
@@ -42,7 +42,7 @@ class Library(NamedTuple):
       ball_pos, ball_vel: ball state the plans were made for (N, 3).
       q_f, qd_f: hitting state (N, 7); T: hitting time from that state (N,), s; face: ±1 (N,).
       status: ``PlanStatus`` codes (N,); iterations: solver iterations (N,).
-      mean, scale: mean and standard deviation of the 6-D key (pos, vel) over the converged entries (6,).
+      mean, scale: mean and standard deviation of the 6-D key (pos, vel) over the usable entries (6,).
       player: the player that solved them; meta: a JSON-serialisable description (distribution, posture).
     """
 
@@ -60,6 +60,11 @@ class Library(NamedTuple):
     meta: dict | None = None
 
 
+def _usable(status):
+    """Entries a neighbour may come from: CONVERGED, or MAX_ITERATIONS (constraints met within tolerance)."""
+    return (status == PlanStatus.CONVERGED) | (status == PlanStatus.MAX_ITERATIONS)
+
+
 _ARRAYS = ("ball_pos", "ball_vel", "q_f", "qd_f", "T", "face", "status", "iterations", "mean", "scale")
 
 
@@ -75,7 +80,7 @@ def from_plans(ball_pos, ball_vel, plans: Plan, player: str = "", meta: dict | N
     """A library from plans already solved for the ball states ``ball_pos``, ``ball_vel`` (N, 3)."""
     pos, vel = np.asarray(ball_pos), np.asarray(ball_vel)
     status = np.asarray(plans.status)
-    mean, scale = _key_stats(pos, vel, status == PlanStatus.CONVERGED)
+    mean, scale = _key_stats(pos, vel, np.asarray(_usable(status)))
     return Library(
         ball_pos=jnp.asarray(pos),
         ball_vel=jnp.asarray(vel),
@@ -148,11 +153,12 @@ def load_library(path: str | Path) -> Library:
 
 
 def knn(lib: Library, ball_pos: jax.Array, ball_vel: jax.Array, k: int = 5) -> tuple[jax.Array, jax.Array]:
-    """Indices (..., k) of the k nearest converged entries and their standardised distances (..., k)."""
+    """Indices (..., k) of the k nearest usable entries (status CONVERGED or MAX_ITERATIONS: constraints
+    met) and their standardised distances (..., k)."""
     key = (jnp.concatenate([lib.ball_pos, lib.ball_vel], axis=-1) - lib.mean) / lib.scale
     query = (jnp.concatenate([jnp.asarray(ball_pos), jnp.asarray(ball_vel)], axis=-1) - lib.mean) / lib.scale
     d2 = jnp.sum((query[..., None, :] - key) ** 2, axis=-1)
-    d2 = jnp.where(lib.status == PlanStatus.CONVERGED, d2, jnp.inf)
+    d2 = jnp.where(_usable(lib.status), d2, jnp.inf)
     neg, idx = jax.lax.top_k(-d2, k)
     return idx, jnp.sqrt(jnp.maximum(-neg, 0.0))
 
