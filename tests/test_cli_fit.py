@@ -30,3 +30,11 @@ def test_bad_data_is_a_clean_error(tmp_path):
     r = CliRunner().invoke(app, ["fit", str(bad), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2
     assert "bad.csv" in r.output and "row 3" in r.output and "Traceback" not in r.output
+
+
+def test_bad_estimate_name_is_a_clean_error(tmp_path):
+    r = CliRunner().invoke(
+        app, ["fit", str(example_trials_path()), "--estimate", "+ball.gravty", "--out", str(tmp_path / "o")]
+    )
+    assert r.exit_code == 2
+    assert "ball.gravty" in r.output and "Traceback" not in r.output

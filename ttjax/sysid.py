@@ -4,20 +4,24 @@ One problem over all trials at once, fitted to the *raw* observations through th
 ``ttjax.filter.transition`` (flight (9), table rebound (10–13) and racket contact (14–16) inside the steps):
 
 * unknowns: per trial the initial state (b₀, ḃ₀) and a constant spin ω (nuisance, 9 each), and global
-  parameters: flight C_D, g (C_L optional), table μ_t, ε_t, z_T, racket κ, ε_r;
+  parameters: flight C_D, table μ_t, ε_t, z_T, racket κ, ε_r (g and C_L optional, fixed by default);
 * racket strikes (A.4): the strike sample is the racket–ball minimum distance; the contact itself is the
   crossing of nᵀ(b − r) = r_B inside the step, the racket moving with its recorded velocity;
 * loss: Cauchy (default), Huber or L2 on each observation's 3-D residual norm, scaled by a robust residual
   σ (median); solved by iteratively reweighted Levenberg–Marquardt with the *Schur complement* over the
   per-trial 9×9 blocks, so a step costs O(n_trials · 9³ + n_globals³);
 * standard errors: the global block of the inverse Gauss–Newton Hessian, scaled by the robust residual
-  variance; identifiability flags from relative SEs and near-null eigenvectors of the (correlation-scaled)
-  reduced Hessian.
+  variance; identifiability flags from relative SEs, near-null eigenvectors of the (correlation-scaled)
+  reduced Hessian, the variance inflation by the per-trial spin block (reduced Hessian with the spins
+  eliminated vs with them known, ``VIF_LIMIT``) and estimates outside a physical range (``PLAUSIBLE``).
 
 Identifiability: the Magnus term only sees C_L ω, so C_L and the spin magnitude are confounded in flight; by
 default C_L is *fixed* (at the base value) and ω is free per trial with a weak Gaussian prior (σ_ω = 500 rad/s)
 that removes the component of ω along ḃ that the flight cannot see. Ask for ``estimate=(..., "lift")`` to
-free C_L anyway; the flags then report the confounding. μ_t is unidentifiable when the bounce rolls (α at its
+free C_L anyway; the flags then report the confounding. g is known physics (−9.80 m/s² to 0.1 %) and fixed
+by default too: with spin free per trial, the Magnus term C_L ω × ḃ of a launcher's strong topspin is nearly
+a constant vertical acceleration per trial and trades off against g (on recorded launcher data a free g
+came out at −8.2 m/s²). Add it with ``estimate=("+ball.gravity",)``. μ_t is unidentifiable when the bounce rolls (α at its
 2/5 cap, e.g. under strong topspin) and is flagged as such.
 """
 
@@ -35,7 +39,19 @@ import numpy as np
 from ttjax.filter import FilterConfig, RacketSample, fit_initial, pad_batch, trajectory_jac
 from ttjax.params import Params
 
-__all__ = ["GLOBALS", "MODELS", "FitConfig", "FitResult", "fit", "simulate_trials", "racket_arrays"]
+__all__ = [
+    "GLOBALS",
+    "MODELS",
+    "PLAUSIBLE",
+    "VIF_LIMIT",
+    "FitConfig",
+    "FitResult",
+    "fit",
+    "plausibility_flags",
+    "racket_arrays",
+    "simulate_trials",
+    "spin_inflation",
+]
 
 GLOBALS: tuple[tuple[str, str, str], ...] = (
     ("ball", "drag", "C_D"),
@@ -51,12 +67,11 @@ GLOBALS: tuple[tuple[str, str, str], ...] = (
 
 NAMES = tuple(f"{s}.{f}" for s, f, _ in GLOBALS)
 MODELS: dict[str, tuple[str, ...]] = {
-    "flight": ("ball.drag", "ball.gravity"),
+    "flight": ("ball.drag",),
     "bounce": ("ball.table_friction", "ball.table_restitution", "table.z"),
     "racket": ("ball.racket_friction", "ball.racket_restitution"),
     "all": (
         "ball.drag",
-        "ball.gravity",
         "ball.table_friction",
         "ball.table_restitution",
         "table.z",
@@ -64,6 +79,28 @@ MODELS: dict[str, tuple[str, ...]] = {
         "ball.racket_restitution",
     ),
 }
+"""The parameter sets of the models. g is known physics (−9.80 m/s² to 0.1 %) and is *not* estimated by any
+model: with a free spin per trial the Magnus term trades off against it (on launcher data with strong topspin
+a free g lands far from −9.8). Add it with ``estimate=("+ball.gravity",)`` to test the data against it."""
+
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "ball.drag": (0.05, 0.3),
+    "ball.lift": (0.0, 0.01),
+    "ball.gravity": (-9.9, -9.7),
+    "ball.table_friction": (0.0, 0.5),
+    "ball.table_restitution": (0.6, 1.0),
+    "table.z": (-0.1, 0.1),
+    "ball.racket_friction": (0.0, 0.5),
+    "ball.racket_restitution": (0.5, 1.0),
+}
+"""Physically plausible range of each global (C_D in 1/m, C_L in 1/rad, g in m/s²); ``table.z`` is relative
+to the base value (within 0.1 m of it). An estimate outside it is flagged: it is absorbing model error or is
+confounded with something free (typically the per-trial spin)."""
+
+VIF_LIMIT = 10.0
+"""Flag a global whose variance grows more than this factor when the per-trial spins are free rather than
+known (the variance inflation factor of the spin block, from the Schur-complement reduced Hessians)."""
+
 _RACKET = ("ball.racket_friction", "ball.racket_restitution")
 _LOWER = np.array([0.0, 0.0, -30.0, 0.0, 0.0, -np.inf, 0.0, 0.0])
 _UPPER = np.array([2.0, 0.1, -0.5, 2.0, 1.0, np.inf, 1.0, 1.0])
@@ -107,6 +144,8 @@ class FitResult(NamedTuple):
       estimate, stderr, base: (8,) values, standard errors (NaN where fixed or unidentifiable) and base values.
       flags: per name, a list of reasons it is poorly identified (empty: fine).
       correlation: (8, 8) correlation of the estimated globals (0 on fixed ones).
+      vif: (8,) variance inflation of each estimated global by the free per-trial spins (variance with the
+        spins free / with them known; NaN where fixed); above ``VIF_LIMIT`` it is flagged.
       state0: (n, 6) fitted initial (b, ḃ) per trial; spin: (n, 3) rad/s; fitted: (n, L, 3) positions.
       weights: (n, L) robust weights (≈ 0 for outliers); rms: (n,) weighted residual RMS per trial, m.
       sigma: robust residual σ per coordinate, m; cost: final cost; history: (iterations,) cost.
@@ -122,6 +161,7 @@ class FitResult(NamedTuple):
     base: np.ndarray
     flags: dict[str, list[str]]
     correlation: np.ndarray
+    vif: np.ndarray
     state0: np.ndarray
     spin: np.ndarray
     fitted: np.ndarray
@@ -134,6 +174,24 @@ class FitResult(NamedTuple):
     trial_status: np.ndarray
     model: str
     n_obs: int
+
+    def spin_prior(self) -> tuple[np.ndarray, float]:
+        """The fitted trials' typical spin: per-axis median ω (3,) rad/s and a robust spread (the largest
+        per-axis 1.4826 · MAD, at least 10 rad/s). A launcher's spin is a property of the setup, like C_D."""
+        ok = self.trial_status == 0
+        spin = self.spin[ok] if ok.any() else self.spin
+        med = np.median(spin, axis=0)
+        spread = 1.4826 * np.median(np.abs(spin - med), axis=0)
+        return med, float(max(np.max(spread), 10.0))
+
+    def filter_config(self, config: FilterConfig | None = None) -> FilterConfig:
+        """``config`` (default ``FitConfig().init``) with the fitted observation noise σ and the spin prior of
+        the initial fit set to :meth:`spin_prior`: the filter's 12-sample initialisation then starts from the setup's spin instead
+        of ω = 0 ± 500 rad/s, which 0.2 s of flight cannot resolve (the Magnus term is small over it)."""
+        config = FitConfig().init if config is None else config
+        med, std = self.spin_prior()
+        spin = tuple(float(v) for v in med)
+        return dataclasses.replace(config, spin_prior=spin, spin_prior_std=std, obs_noise=float(self.sigma))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON summary (no arrays of per-sample size)."""
@@ -153,8 +211,11 @@ class FitResult(NamedTuple):
                     "stderr": fin(se),
                     "base": float(b),
                     "flags": self.flags.get(n, []),
+                    "spin_vif": fin(v),
                 }
-                for n, f, e, se, b in zip(self.names, self.free, self.estimate, self.stderr, self.base, strict=True)
+                for n, f, e, se, b, v in zip(
+                    self.names, self.free, self.estimate, self.stderr, self.base, self.vif, strict=True
+                )
             },
             "trials": {
                 "rms_m": [float(r) for r in self.rms],
@@ -163,6 +224,7 @@ class FitResult(NamedTuple):
                 "status": [int(s) for s in self.trial_status],
                 "outliers": [int(c) for c in np.sum(self.weights < 0.1, axis=1)],
             },
+            "spin_prior": {"mean_rad_s": self.spin_prior()[0].tolist(), "std_rad_s": self.spin_prior()[1]},
             "history": [float(c) for c in self.history],
         }
 
@@ -344,7 +406,10 @@ def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
     eye9 = jnp.eye(9, dtype=dtype)
     ainv_b = jnp.linalg.solve(a_mat + 1e-9 * eye9, b_mat)
     schur = jnp.sum(c_mat, 0) - jnp.einsum("nij,nik->jk", b_mat, ainv_b)
-    return z, theta, e, w, sigma, cost, history, schur, init.ok
+    # The same with the spins known (only b₀, ḃ₀ eliminated): the variance inflation due to the spin block.
+    ainv_bs = jnp.linalg.solve(a_mat[:, :6, :6] + 1e-9 * jnp.eye(6, dtype=dtype), b_mat[:, :6])
+    schur_known = jnp.sum(c_mat, 0) - jnp.einsum("nij,nik->jk", b_mat[:, :6], ainv_bs)
+    return z, theta, e, w, sigma, cost, history, schur, schur_known, init.ok
 
 
 def fit(
@@ -359,10 +424,12 @@ def fit(
 
     Args:
       trials: ``ttjax.io.Trials`` (positions in the ttjax frame; racket columns or joint angles optional).
-      model: which globals to estimate: "flight" (C_D, g), "bounce" (μ_t, ε_t, z_T), "racket" (κ, ε_r) or
-        "all" (all of them; κ, ε_r only where racket data show a strike).
+      model: which globals to estimate: "flight" (C_D), "bounce" (μ_t, ε_t, z_T), "racket" (κ, ε_r) or
+        "all" (all of them; κ, ε_r only where racket data show a strike). g and C_L stay at the base values.
       params: base parameters (start values and values of the fixed ones); ``Params()`` if None.
-      config: solver settings; estimate: dotted names overriding the model's set (e.g. add "ball.lift").
+      config: solver settings.
+      estimate: dotted names (``GLOBALS``) replacing the model's set, or, all prefixed with "+", added to it
+        (e.g. ``("+ball.gravity",)`` to free g as well).
     Returns: a :class:`FitResult`; ``result.params`` is a ``Params`` with the estimates.
     """
     if model not in MODELS:
@@ -370,10 +437,7 @@ def fit(
     if config.loss not in _LOSSES:
         raise ValueError(f"loss: unknown {config.loss!r} (expected one of {_LOSSES})")
     params = Params() if params is None else params
-    names = tuple(MODELS[model]) if estimate is None else tuple(estimate)
-    for n in names:
-        if n not in NAMES:
-            raise ValueError(f"estimate: unknown parameter {n!r} (known: {', '.join(NAMES)})")
+    names = _resolve(model, estimate)
     n_trials, length = np.shape(trials.t)
     rpos, rvel, rn, window, strike = racket_arrays(trials, params, config.strike_distance)
     has_strike = bool(np.any(strike >= 0))
@@ -383,7 +447,7 @@ def fit(
     racket = RacketSample(jnp.asarray(rpos), jnp.asarray(rvel), jnp.asarray(rn), jnp.asarray(window))
     jparams = jax.tree.map(lambda a: jnp.asarray(a, jnp.asarray(pos).dtype), params)
     base = np.array([float(_get(params, n)) for n in NAMES])
-    z, theta, e, w, sigma, cost, history, schur, init_ok = _solve(
+    z, theta, e, w, sigma, cost, history, schur, schur_known, init_ok = _solve(
         jnp.asarray(t),
         jnp.asarray(pos),
         jnp.asarray(mask),
@@ -395,7 +459,7 @@ def fit(
     )
     z, e, w = (np.asarray(a)[:n_trials] for a in (z, e, w))
     theta = np.asarray(theta)
-    sigma, schur = float(sigma), np.asarray(schur)
+    sigma, schur, schur_known = float(sigma), np.asarray(schur), np.asarray(schur_known)
     mask_n = np.asarray(trials.mask, bool)
     w = w[:, :length]
     e = e[:, :length]
@@ -403,7 +467,7 @@ def fit(
     n_free = int(free.sum())
     dof = max(3 * n_obs - 9 * n_trials - n_free, 1)
     s2 = float(np.sum(w * np.sum(e * e, axis=-1)) / sigma**2 / dof)
-    stderr, corr, flags = _uncertainty(schur, free.astype(bool), theta, s2)
+    stderr, corr, flags, vif = _uncertainty(schur, free.astype(bool), theta, s2, schur_known, base)
     for n, f in zip(NAMES, free, strict=True):
         if n in names and not f:
             flags.setdefault(n, []).append("no racket strike in the data: kept fixed")
@@ -419,6 +483,7 @@ def fit(
         base=base,
         flags=flags,
         correlation=corr,
+        vif=vif,
         state0=z[:, :6],
         spin=z[:, 6:],
         fitted=fitted,
@@ -434,15 +499,73 @@ def fit(
     )
 
 
-def _uncertainty(schur: np.ndarray, free: np.ndarray, theta: np.ndarray, s2: float):
-    """Standard errors, correlations and identifiability flags from the reduced Hessian of the globals."""
+def _resolve(model: str, estimate: Sequence[str] | None) -> tuple[str, ...]:
+    """The names to estimate: the model's set, replaced by ``estimate``, or extended by its "+name" entries."""
+    if estimate is None:
+        return tuple(MODELS[model])
+    estimate = [n.strip() for n in estimate if n.strip()]
+    if any(n.startswith("+") for n in estimate):
+        if not all(n.startswith("+") for n in estimate):
+            raise ValueError("estimate: either all names start with '+' (add to the model's set) or none")
+        estimate = list(MODELS[model]) + [n[1:] for n in estimate if n[1:] not in MODELS[model]]
+    for n in estimate:
+        if n not in NAMES:
+            raise ValueError(f"estimate: unknown parameter {n!r} (known: {', '.join(NAMES)})")
+    return tuple(estimate)
+
+
+def plausibility_flags(theta, base, free) -> dict[str, list[str]]:
+    """Flags for free globals whose estimate lies outside ``PLAUSIBLE`` (``table.z``: relative to its base)."""
+    flags: dict[str, list[str]] = {}
+    for j, name in enumerate(NAMES):
+        if not free[j]:
+            continue
+        lo, hi = PLAUSIBLE[name]
+        if name == "table.z":
+            lo, hi = lo + base[j], hi + base[j]
+        if not lo <= theta[j] <= hi:
+            flags.setdefault(name, []).append(
+                f"{theta[j]:.4g} outside the plausible range [{lo:.4g}, {hi:.4g}]: absorbing model error or confounded"
+            )
+    return flags
+
+
+def spin_inflation(schur: np.ndarray, schur_known: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """(8,) variance inflation of each free global by the per-trial spins: diag of the inverse reduced Hessian
+    with the spins eliminated over the same with the spins known (NaN where fixed or dead)."""
+    vif = np.full(len(free), np.nan)
+    idx = np.flatnonzero(free)
+    if idx.size == 0:
+        return vif
+    h, hk = (0.5 * (m + m.T) for m in (schur[np.ix_(idx, idx)], schur_known[np.ix_(idx, idx)]))
+    d = np.sqrt(np.maximum(np.diag(hk), 0.0))
+    live = d > 1e-12 * max(d.max(), 1e-300)
+    if not live.any():
+        return vif
+    sc = np.outer(d[live], d[live])
+    cov = np.linalg.pinv(h[np.ix_(live, live)] / sc, rcond=1e-12, hermitian=True)
+    cov_k = np.linalg.pinv(hk[np.ix_(live, live)] / sc, rcond=1e-12, hermitian=True)
+    vif[idx[live]] = np.diag(cov) / np.maximum(np.diag(cov_k), 1e-300)
+    return vif
+
+
+def _uncertainty(
+    schur: np.ndarray,
+    free: np.ndarray,
+    theta: np.ndarray,
+    s2: float,
+    schur_known: np.ndarray | None = None,
+    base: np.ndarray | None = None,
+):
+    """Standard errors, correlations, identifiability flags and spin VIFs from the reduced Hessians."""
     k = len(theta)
     stderr = np.full(k, np.nan)
     corr = np.zeros((k, k))
     flags: dict[str, list[str]] = {}
+    vif = np.full(k, np.nan)
     idx = np.flatnonzero(free)
     if idx.size == 0:
-        return stderr, corr, flags
+        return stderr, corr, flags, vif
     h = schur[np.ix_(idx, idx)]
     h = 0.5 * (h + h.T)
     d = np.sqrt(np.maximum(np.diag(h), 0.0))
@@ -472,7 +595,17 @@ def _uncertainty(schur: np.ndarray, free: np.ndarray, theta: np.ndarray, s2: flo
     for j in idx:
         if np.isfinite(stderr[j]) and abs(theta[j]) > 0 and stderr[j] > 0.5 * abs(theta[j]):
             flags.setdefault(NAMES[j], []).append(f"relative standard error {stderr[j] / abs(theta[j]):.0%} > 50%")
-    return stderr, corr, flags
+    if schur_known is not None:
+        vif = spin_inflation(schur, schur_known, free)
+        for j in idx:
+            if vif[j] > VIF_LIMIT:
+                flags.setdefault(NAMES[j], []).append(
+                    f"confounded with the per-trial spins (variance inflation ×{vif[j]:.0f} > {VIF_LIMIT:g})"
+                )
+    if base is not None:
+        for name, f in plausibility_flags(theta, base, free).items():
+            flags.setdefault(name, []).extend(f)
+    return stderr, corr, flags, vif
 
 
 # Synthetic data ----------------------------------------------------------------------------------------

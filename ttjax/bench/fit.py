@@ -2,8 +2,10 @@
 
 * synthetic: 100 trials from ``ttjax.sysid.simulate_trials`` (5 mm noise, 3 % outliers, 60 Hz) with known
   parameters; time of a full fit (all parameters) after compilation, and the recovery errors;
-* real data (``../shared/data`` where present): estimates next to [K18] Table A.3, and the prediction error
-  of held-out trials (filter on the first 12 observations, predict the rest) with fitted vs default params.
+* real data (``../shared/data`` where present): estimates next to [K18] Table A.3 (g fixed; once more with g
+  freed, to show the flags), and the prediction error of held-out trials (filter on the first 12
+  observations, predict the rest) with the fitted model (params, the filter's spin prior and σ from the fit)
+  vs the defaults.
 """
 
 from __future__ import annotations
@@ -67,19 +69,29 @@ def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int =
         record["real"] = fitted.to_dict()
         for i, name in enumerate(fitted.names):
             if fitted.free[i] or name in TABLE_A3:
-                rows.append(
-                    [
-                        f"real {name}",
-                        TABLE_A3.get(name, float("nan")),
-                        float(fitted.estimate[i]),
-                        float(fitted.stderr[i]),
-                        "; ".join(fitted.flags.get(name, []))[:40],
-                    ]
-                )
+                se = float(fitted.stderr[i]) if fitted.free[i] else "fixed"
+                note = "; ".join(fitted.flags.get(name, [])) or f"VIF {fitted.vif[i]:.2f}"
+                rows.append([f"real {name}", TABLE_A3.get(name, float("nan")), float(fitted.estimate[i]), se, note])
+        # g freed as well: the Magnus term of the launcher's topspin trades off against it, and the flags say so.
+        free_g = sysid.fit(real, model="all", estimate=("+ball.gravity",))
+        record["real_free_g"] = free_g.to_dict()
+        g = free_g.names.index("ball.gravity")
+        rows.append(
+            [
+                "real ball.gravity, freed (+ball.gravity)",
+                TABLE_A3["ball.gravity"],
+                float(free_g.estimate[g]),
+                float(free_g.stderr[g]),
+                "; ".join(free_g.flags.get("ball.gravity", [])) or "not flagged",
+            ]
+        )
+        # Held out: fit on 60 % of the trials, predict the rest of each other trial from its first 12
+        # observations; fitted = fitted params and the filter's spin prior and σ from the fit.
         train, test = split(real, 0.6, seed=seed)
         cv = sysid.fit(train, model="all")
         cfg = sysid.FitConfig().init
-        e_fit = predict_rest(test, cv.params, 12, cfg)
+        e_fit = predict_rest(test, cv.params, 12, cv.filter_config(cfg))
+        e_par = predict_rest(test, cv.params, 12, cfg)
         e_def = predict_rest(test, Params(), 12, cfg)
         record["heldout"] = {
             "n_train": train.n_trials,
@@ -88,17 +100,43 @@ def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int =
             "default_mean_m": float(np.mean(e_def)),
             "fitted_median_m": float(np.median(e_fit)),
             "default_median_m": float(np.median(e_def)),
+            "fitted_params_default_filter_mean_m": float(np.mean(e_par)),
+            "fitted_params_default_filter_median_m": float(np.median(e_par)),
+            "spin_prior": record_spin(cv),
         }
-        rows.append(["held-out pred. error from 12 obs (m), fitted", "", float(np.mean(e_fit)), "", ""])
-        rows.append(["held-out pred. error from 12 obs (m), default", "", float(np.mean(e_def)), "", ""])
+        for tag, e in (
+            ("fitted (params, spin prior, σ)", e_fit),
+            ("fitted params, default filter", e_par),
+            ("default", e_def),
+        ):
+            rows.append(
+                [
+                    f"held-out pred. error from 12 obs (m), {tag}",
+                    "",
+                    float(np.mean(e)),
+                    "",
+                    f"median {np.median(e):.4f}",
+                ]
+            )
         flight = data / "mpi2016_flight_train.csv"
         if flight.exists():
-            ff = sysid.fit(load_trials(flight), model="flight")
+            ff = sysid.fit(load_trials(flight), model="flight", estimate=("+ball.gravity",))
             record["real_flight"] = ff.to_dict()
             for name in ("ball.drag", "ball.gravity"):
                 i = ff.names.index(name)
                 rows.append(
-                    [f"real flight-only {name}", TABLE_A3[name], float(ff.estimate[i]), float(ff.stderr[i]), ""]
+                    [
+                        f"real flight-only (+g) {name}",
+                        TABLE_A3[name],
+                        float(ff.estimate[i]),
+                        float(ff.stderr[i]),
+                        "; ".join(ff.flags.get(name, [])),
+                    ]
                 )
     report("fit", ["quantity", "reference", "value", "± SE", "error % / note"], rows, record, out)
     return record
+
+
+def record_spin(result) -> dict:
+    mean, std = result.spin_prior()
+    return {"mean_rad_s": [float(v) for v in mean], "std_rad_s": std, "sigma_m": float(result.sigma)}

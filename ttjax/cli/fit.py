@@ -25,6 +25,12 @@ _DATA = typer.Argument(..., help="Trial files (.csv, .npz, .mat, .h5).")
 _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
 _CONFIG = typer.Option(None, "--config", help="Frame TOML of the recording (ttjax.io.load_frame).")
 _PARAMS = typer.Option(None, "--params", help="Base parameters TOML/JSON (start and fixed values).")
+_ESTIMATE = typer.Option(
+    None,
+    "--estimate",
+    help="Comma-separated dotted names to estimate instead of the model's set, or all prefixed with '+' to add"
+    " to it (e.g. +ball.gravity; g and C_L are fixed by default). Known: " + ", ".join(_SYMBOLS) + ".",
+)
 _OUT = typer.Option(Path("fit-results"), "--out", help="Output folder.")
 _PLOTS = typer.Option(True, "--plots/--no-plots", help="Write PNG plots.")
 
@@ -35,11 +41,12 @@ def fit(
     model: str = _MODEL,
     config: Path | None = _CONFIG,
     params: Path | None = _PARAMS,
+    estimate: str | None = _ESTIMATE,
     out: Path = _OUT,
     plots: bool = _PLOTS,
 ) -> None:
-    """Fit C_D, g, μ_t, ε_t, z_T (and κ, ε_r with racket data) to the raw observations; write params.toml,
-    fit.json and plots."""
+    """Fit C_D, μ_t, ε_t, z_T (and κ, ε_r with racket data) to the raw observations; write params.toml,
+    fit.json and plots. g and C_L stay at the base values unless named in --estimate."""
     configure_jax(True)
     from rich.console import Console
     from rich.table import Table
@@ -61,8 +68,15 @@ def fit(
 
     from ttjax import sysid
 
+    names = None if estimate is None else [n for n in estimate.split(",") if n.strip()]
+    try:
+        if names is not None:
+            sysid._resolve(model, names)
+    except ValueError as e:
+        console.print(f"[red]error:[/red] --{e}", highlight=False)
+        raise typer.Exit(2) from None
     with console.status(f"fitting {trials.n_trials} trials (model {model!r}; the first run compiles)"):
-        result = sysid.fit(trials, model=model, params=base)
+        result = sysid.fit(trials, model=model, params=base, estimate=names)
 
     table = Table(
         title=f"ttjax fit — {trials.n_trials} trials, {result.n_obs} observations, σ = {result.sigma * 1e3:.1f} mm"
@@ -93,7 +107,9 @@ def fit(
 
 
 def _plots(trials, result, base, out: Path) -> dict:
-    """Observed vs fitted trajectories, residuals, and prediction error vs observed balls ([K18] Fig. 10)."""
+    """Observed vs fitted trajectories, residuals, and prediction error vs observed balls ([K18] Fig. 10): the
+    fitted model (params, and the filter's spin prior and σ from the fit) vs the base params with the
+    default filter."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -129,10 +145,11 @@ def _plots(trials, result, base, out: Path) -> dict:
 
     cfg = FitConfig().init
     ks = [k for k in (4, 6, 8, 12, 16, 20, 25, 30) if k < int(np.min(np.asarray(trials.lengths)))]
-    fitted = [float(np.mean(predict_rest(trials, result.params, k, cfg))) for k in ks]
+    fitted_cfg = result.filter_config(cfg)  # the fitted spin prior and σ, too
+    fitted = [float(np.mean(predict_rest(trials, result.params, k, fitted_cfg))) for k in ks]
     default = [float(np.mean(predict_rest(trials, base, k, cfg))) for k in ks]
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(ks, np.array(fitted) * 100, "o-", label="fitted parameters")
+    ax.plot(ks, np.array(fitted) * 100, "o-", label="fitted parameters and spin prior")
     ax.plot(ks, np.array(default) * 100, "s--", label="base parameters")
     ax.set(xlabel="observed balls k", ylabel="mean prediction error of the rest (cm)", title="cf. [K18] Fig. 10")
     ax.legend()
