@@ -22,6 +22,8 @@ def test_fit_example_writes_loadable_params(tmp_path):
     for png in ("trajectories.png", "residuals.png", "prediction_error.png"):
         assert (out / png).stat().st_size > 1000
     assert len(record["prediction_error"]["k"]) >= 3
+    assert record["parameters"]["ball.gravity"]["free"] is False  # known physics unless --estimate names it
+    assert len(record["spin_prior"]["mean_rad_s"]) == 3
 
 
 def test_bad_data_is_a_clean_error(tmp_path):

@@ -93,6 +93,12 @@ def fit(
             "; ".join(result.flags.get(name, [])),
         )
     console.print(table)
+    spin, spin_std = result.spin_prior()
+    console.print(
+        f"spin prior for the filter (fit.json 'spin_prior'): ω = ({', '.join(f'{v:.0f}' for v in spin)})"
+        f" ± {spin_std:.0f} rad/s; use it with ttjax.sysid.FitResult.filter_config",
+        highlight=False,
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     save_params(result.params, out / "params.toml")
