@@ -52,7 +52,8 @@ def test_solved_focused_plan_meets_the_racket_constraints(focused_batch):
         k = int(jnp.round(T / 0.002))
         b = pred.pos[k] + (T - pred.t[k]) * pred.vel[k]
         s = kinematics.racket_state(pl.q_f[i], pl.qd_f[i])
-        assert float(jnp.linalg.norm(s.pos - b)) < 2e-3  # (31): racket at the ball (2 ms path, interpolated)
+        touch = s.pos + P.ball.ball_radius * pl.face[i] * s.normal
+        assert float(jnp.linalg.norm(touch - b)) < 2e-3  # (31): ball touching the face (2 ms path, interpolated)
         o = targets.outgoing_velocity(b, None, goal, 0.6, P)
         v_des, n_des = ball.racket_inverse(pred.vel[k], None, o, P.ball)
         assert float(jnp.linalg.norm(pl.face[i] * s.normal - n_des)) < 2e-2  # (32)
@@ -75,19 +76,26 @@ def test_focused_plans_verify_as_returned_near_the_goal(focused_batch):
 
 def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_batch):
     pos, vel, pl = focused_batch
-    single = [plan(Q_CENTRE[None], jnp.zeros((1, 7)), pos[i][None], vel[i][None], player="focused") for i in (0, 3)]
-    for j, i in enumerate((0, 3)):
-        np.testing.assert_allclose(single[j].q_f[0], pl.q_f[i], atol=1e-8)
-        np.testing.assert_allclose(single[j].T[0], pl.T[i], atol=1e-10)
-    again = plan(Q_CENTRE[None], jnp.zeros((1, 7)), pos[0][None], vel[0][None], player="focused", init=single[0])
-    assert bool(again.ok[0])
-    assert int(again.iterations[0]) < int(single[0].iterations[0])
-    np.testing.assert_allclose(again.T, single[0].T, atol=1e-3)
+    # "looped": each ball planned on its own (replicated to the batch shape, so the compiled planner is
+    # reused); every element must equal the corresponding element of the mixed batch.
+    for i in (0, 3):
+        alone = plan(
+            Q_CENTRE, jnp.zeros(7), jnp.broadcast_to(pos[i], (4, 3)), jnp.broadcast_to(vel[i], (4, 3)), player="focused"
+        )
+        np.testing.assert_allclose(alone.q_f[0], pl.q_f[i], atol=1e-8)
+        np.testing.assert_allclose(alone.T[0], pl.T[i], atol=1e-10)
+        assert int(alone.status[0]) == int(pl.status[i])
+    again = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", init=pl)
+    for i in (0, 3):
+        assert bool(again.ok[i])
+        assert int(again.iterations[i]) < int(pl.iterations[i])
+        np.testing.assert_allclose(again.T[i], pl.T[i], atol=1e-3)
+    assert int(again.status[1]) == PlanStatus.INVALID_BALL
 
 
 def test_defensive_plan_lands_on_the_opponents_court():
-    pos = jnp.stack([BALL_A[0], BALL_B[0]])
-    vel = jnp.stack([BALL_A[1], BALL_B[1]])
+    pos = jnp.stack([BALL_A[0], BALL_B[0], BALL_A[0], BALL_B[0]])
+    vel = jnp.stack([BALL_A[1], BALL_B[1], BALL_A[1], BALL_B[1]])
     pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
     assert bool(jnp.all(pl.ok)), pl.status
     check = verify_plan(pl, pos, vel, None, P)
@@ -138,6 +146,7 @@ def test_focused_problem_equalities_are_zero_at_a_constructed_solution():
     assert float(jnp.max(jnp.abs(focused.equalities(x + 0.01, prob)))) > 1e-3
 
 
+@pytest.mark.slow
 def test_compile_planner_runs_without_recompiling():
     planner = compile_planner(1, player="focused", config=PlannerConfig())
     z3 = jnp.zeros((1, 3))

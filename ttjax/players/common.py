@@ -169,8 +169,10 @@ def initial_guess(
     n_des = n_des / jnp.linalg.norm(n_des)
     v_des = targets.interpolate(p_table.racket_vel, t_guess, dt)
 
+    target = b - params.ball.ball_radius * n_des  # the racket centre when the ball touches the face (31)
+
     def attempt(face):
-        res = ik.solve_ik(b, n_des, q0, params.wam, comfort=comfort, face=face)
+        res = ik.solve_ik(target, n_des, q0, params.wam, comfort=comfort, face=face)
         return res, res.pos_error + 0.2 * res.normal_error
 
     res_p, err_p = attempt(1.0)
