@@ -152,7 +152,7 @@ def load_library(path: str | Path) -> Library:
     return Library(**arrays, player=header["player"], meta=header["meta"])
 
 
-def knn(lib: Library, ball_pos: jax.Array, ball_vel: jax.Array, k: int = 5) -> tuple[jax.Array, jax.Array]:
+def knn(lib: Library, ball_pos: jax.Array, ball_vel: jax.Array, k: int = 1) -> tuple[jax.Array, jax.Array]:
     """Indices (..., k) of the k nearest usable entries (status CONVERGED or MAX_ITERATIONS: constraints
     met) and their standardised distances (..., k)."""
     key = (jnp.concatenate([lib.ball_pos, lib.ball_vel], axis=-1) - lib.mean) / lib.scale
@@ -171,7 +171,7 @@ def knn_init(
     qd0: jax.Array | None = None,
     q_rest: jax.Array | None = None,
     *,
-    k: int = 5,
+    k: int = 1,
     T_rest: float = 1.0,
 ) -> Plan:
     """k-NN regression of the plan for balls (..., 3): a ``Plan`` to warm-start ``ttjax.plan`` or to execute.
@@ -180,6 +180,10 @@ def knn_init(
     (distance < 1e-12) returns its stored plan. q0 (..., 7) (and qd0, q_rest, default zeros and q0) fill
     the start of the returned plan; status is CONVERGED where a neighbour was found, cost and violations 0,
     iterations 0, multipliers None.
+
+    The default k = 1 (nearest neighbour): on [K18] Table 2's ball distribution with a 1000-ball library the
+    Defensive Player returned 156/157 valid balls from k = 1 inits, but 125 and 121 from k = 5 and 10 —
+    a mean of hitting postures from different IK branches is a poor start (``ttjax.bench.table2``).
     """
     ball_pos, ball_vel = jnp.asarray(ball_pos), jnp.asarray(ball_vel)
     idx, dist = knn(lib, ball_pos, ball_vel, k)

@@ -130,7 +130,7 @@ def warmstart_effect(
     *,
     library_balls: int = 1000,
     shifts: Sequence[float] = (0.2, 0.4),
-    k: int = 5,
+    k: int = 1,
     players: Sequence[str] = ("focused", "defensive"),
     seed: int = 11,
     config=None,
@@ -201,7 +201,7 @@ def run(
     players: Sequence[str] = ("vhp", "focused", "defensive"),
     library_balls: int = 1000,
     shifts: Sequence[float] = (0.2, 0.4),
-    k: int = 5,
+    k: int = 1,
 ) -> dict:
     """Table 2 (returns per player) and, if ``library_balls`` > 0, the warm-start effect; table + JSON."""
     params = Params()
