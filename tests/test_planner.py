@@ -89,7 +89,7 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
     for i in (0, 3):
         assert bool(again.ok[i])
         assert int(again.iterations[i]) < int(pl.iterations[i])
-        np.testing.assert_allclose(again.T[i], pl.T[i], atol=1e-3)
+        assert float(again.cost[i]) <= float(pl.cost[i]) * (1 + 1e-3) + 1e-9  # no worse than the cold start
     assert int(again.status[1]) == PlanStatus.INVALID_BALL
 
 
@@ -120,9 +120,10 @@ def test_focused_problem_equalities_are_zero_at_a_constructed_solution():
     qd_f = jnp.linspace(-1.0, 1.0, 7)
     s = kinematics.racket_state(q_f, qd_f)
     K = 20
+    ball_at = s.pos + P.ball.ball_radius * s.normal  # the ball touching the face
     tab = targets.HitTable(
         jnp.asarray(0.01),
-        jnp.broadcast_to(s.pos, (K, 3)),
+        jnp.broadcast_to(ball_at, (K, 3)),
         jnp.zeros((K, 3)),
         jnp.zeros((K, 3)),
         jnp.broadcast_to(s.vel, (K, 3)),

@@ -90,11 +90,16 @@ def effort(x: jax.Array, p: StrikeProblem) -> jax.Array:
     return EFFORT_SCALE * (trajectory.cost(strike, p.weights) + trajectory.cost(ret, p.weights))
 
 
+LIMIT_MARGIN = 1e-3
+"""Kept inside every joint limit (rad for positions, a fraction of the limit for speeds and accelerations),
+ten times the solver's feasibility tolerance, so that accepted plans satisfy the limits exactly."""
+
+
 def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = True) -> jax.Array:
     """Joint position, speed and acceleration limits over the whole strike (and return), ≤ 0 when met.
 
     [K18] (34–35, 38–40; 57–58 for the Defensive Player). Speed and acceleration terms are divided by
-    their limits so every entry is a fraction of its limit (rad for positions).
+    their limits so every entry is a fraction of its limit (rad for positions); ``LIMIT_MARGIN`` is kept.
     """
     wam = p.params.wam
     dtype = x.dtype
@@ -106,7 +111,7 @@ def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = Tru
 
     strike, ret = segments(x, p)
     parts = terms(strike) + (terms(ret) if include_return else [])
-    return jnp.concatenate(parts)
+    return jnp.concatenate(parts) + LIMIT_MARGIN
 
 
 def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
