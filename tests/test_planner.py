@@ -86,8 +86,12 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
         np.testing.assert_allclose(alone.T[0], pl.T[i], atol=1e-10)
         assert int(alone.status[0]) == int(pl.status[i])
     again = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", init=pl)
+    converged = [i for i in (0, 3) if int(pl.status[i]) == PlanStatus.CONVERGED]
+    assert converged, "no cold solve converged: the warm-start comparison needs one"
     for i in (0, 3):
         assert bool(again.ok[i])
+        assert int(again.iterations[i]) <= int(pl.iterations[i])
+    for i in converged:  # a certified cold solve restarted at its own solution must finish sooner
         assert int(again.iterations[i]) < int(pl.iterations[i])
         assert float(again.cost[i]) <= float(pl.cost[i]) * (1 + 1e-3) + 1e-9  # no worse than the cold start
     assert int(again.status[1]) == PlanStatus.INVALID_BALL
