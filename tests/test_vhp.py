@@ -16,20 +16,16 @@ Q_LEFT = jnp.array([-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3])
 Y = -0.6
 
 
-def _after_launch(pos, vel, t=0.2):
-    pred = ball.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
-    return pred.pos[-1], pred.vel[-1]
-
-
-NOMINAL = _after_launch([0.4, -4.11, -0.76], [-1.08, 4.80, 3.84])  # left gun, SCIENCE.md §1
-OTHER = _after_launch([0.42, -4.10, -0.75], [-1.05, 4.75, 3.86])
-NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])
+LAUNCH_POS = jnp.array([[0.4, -4.11, -0.76], [0.42, -4.10, -0.75], [0.0, -4.11, -0.76]])
+LAUNCH_VEL = jnp.array([[-1.08, 4.80, 3.84], [-1.05, 4.75, 3.86], [0.0, 7.0, 3.84]])
+"""Left gun nominal (SCIENCE.md §1), a nearby ball, and one that flies past the table."""
 
 
 @pytest.fixture(scope="module")
 def batch():
-    pos = jnp.stack([NOMINAL[0], OTHER[0], NO_BOUNCE[0], jnp.array([jnp.nan, -3.0, -0.5])])
-    vel = jnp.stack([NOMINAL[1], OTHER[1], NO_BOUNCE[1], jnp.array([0.0, 4.0, 2.0])])
+    pred = jax.jit(lambda x, v: ball.predict(x, v, None, P, horizon=0.2))(LAUNCH_POS, LAUNCH_VEL)
+    pos = jnp.concatenate([pred.pos[:, -1], jnp.array([[jnp.nan, -3.0, -0.5]])])
+    vel = jnp.concatenate([pred.vel[:, -1], jnp.array([[0.0, 4.0, 2.0]])])
     return pos, vel, vhp.plan_vhp(Q_LEFT, jnp.zeros(7), pos, vel, y_vhp=Y)
 
 
@@ -102,18 +98,23 @@ def test_m11_formulas_equal_the_inverse_model_without_spin_and_friction():
     key = jax.random.PRNGKey(0)
     i = jnp.array([0.5, 4.0, -1.0]) + 0.5 * jax.random.normal(key, (20, 3))
     o = jnp.array([0.0, -5.0, 1.5]) + 0.5 * jax.random.normal(jax.random.PRNGKey(1), (20, 3))
-    v_m, n_m = vhp.racket_m11(i, o, bp)
-    v_i, n_i = ball.racket_inverse(i, None, o, bp)
+
+    @jax.jit
+    def both(i, o):
+        v_m, n_m = vhp.racket_m11(i, o, bp)
+        return v_m, n_m, *ball.racket_inverse(i, None, o, bp), ball.racket_contact(i, None, v_m, n_m, bp)
+
+    v_m, n_m, v_i, n_i, o_back = both(i, o)
     np.testing.assert_allclose(n_m, n_i, atol=1e-12)
     np.testing.assert_allclose(v_m, v_i, atol=1e-12)
-    np.testing.assert_allclose(ball.racket_contact(i, None, v_m, n_m, bp), o, atol=1e-12)
+    np.testing.assert_allclose(o_back, o, atol=1e-12)
 
 
 def test_four_stage_movement_passes_through_the_hit(batch):
     _, _, pl = batch
     one = jax.tree.map(lambda a: a[0], pl._replace(multipliers=None))
-    chain = vhp.four_stage(one)
-    q, qd, qdd = vhp.evaluate_four_stage(chain, jnp.stack([0.0, one.T, one.T + one.T_rest]))
+    chain = jax.jit(vhp.four_stage)(one)
+    q, qd, qdd = jax.jit(vhp.evaluate_four_stage)(chain, jnp.stack([0.0, one.T, one.T + one.T_rest]))
     np.testing.assert_allclose(q[0], one.q0, atol=1e-9)
     np.testing.assert_allclose(q[1], one.q_f, atol=1e-9)
     np.testing.assert_allclose(qd[1], one.qd_f, atol=1e-9)

@@ -1,5 +1,7 @@
 """Warm-start libraries: NPZ round trip, k-NN returns a stored plan for a stored ball, regression."""
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,31 +13,44 @@ N = 50
 
 
 def _library() -> warmstart.Library:
-    k = jax.random.split(jax.random.PRNGKey(0), 5)
-    pos = jnp.array([0.4, -3.2, -0.3]) + 0.1 * jax.random.normal(k[0], (N, 3))
-    vel = jnp.array([-1.0, 4.5, 1.0]) + 0.1 * jax.random.normal(k[1], (N, 3))
-    z = jnp.zeros(N)
-    status = jnp.where(jnp.arange(N) % 10 == 3, PlanStatus.INFEASIBLE, PlanStatus.CONVERGED).astype(jnp.int32)
+    rng = np.random.default_rng(0)
+    pos = np.array([0.4, -3.2, -0.3]) + 0.1 * rng.standard_normal((N, 3))
+    vel = np.array([-1.0, 4.5, 1.0]) + 0.1 * rng.standard_normal((N, 3))
+    z = np.zeros(N)
+    status = np.where(np.arange(N) % 10 == 3, PlanStatus.INFEASIBLE, PlanStatus.CONVERGED).astype(np.int32)
     plans = Plan(
-        q0=jnp.zeros((N, 7)),
-        qd0=jnp.zeros((N, 7)),
-        q_f=jax.random.normal(k[2], (N, 7)),
-        qd_f=jax.random.normal(k[3], (N, 7)),
-        T=0.5 + 0.1 * jax.random.uniform(k[4], (N,)),
-        q_rest=jnp.zeros((N, 7)),
+        q0=np.zeros((N, 7)),
+        qd0=np.zeros((N, 7)),
+        q_f=rng.standard_normal((N, 7)),
+        qd_f=rng.standard_normal((N, 7)),
+        T=0.5 + 0.1 * rng.uniform(size=N),
+        q_rest=np.zeros((N, 7)),
         T_rest=z + 1.0,
-        face=jnp.where(jnp.arange(N) % 2 == 0, 1.0, -1.0),
+        face=np.where(np.arange(N) % 2 == 0, 1.0, -1.0),
         status=status,
         cost=z,
         eq_violation=z,
         ineq_violation=z,
-        iterations=jnp.arange(N, dtype=jnp.int32),
+        iterations=np.arange(N, dtype=np.int32),
     )
     return warmstart.from_plans(pos, vel, plans, player="focused", meta={"gun": "left"})
 
 
+LIB = _library()
+
+
+@partial(jax.jit, static_argnames=("k",))
+def _knn_init(pos, vel, k):
+    return warmstart.knn_init(LIB, pos, vel, jnp.zeros(7), k=k)
+
+
+@partial(jax.jit, static_argnames=("k",))
+def _knn(pos, vel, k):
+    return warmstart.knn(LIB, pos, vel, k=k)
+
+
 def test_saved_library_round_trips(tmp_path):
-    lib = _library()
+    lib = LIB
     path = warmstart.save_library(lib, tmp_path / "lib.npz")
     back = warmstart.load_library(path)
     assert back.player == "focused" and back.meta == {"gun": "left"}
@@ -44,9 +59,9 @@ def test_saved_library_round_trips(tmp_path):
 
 
 def test_knn_returns_the_stored_plan_for_a_stored_ball():
-    lib = _library()
+    lib = LIB
     idx = jnp.array([0, 7, 12])
-    init = warmstart.knn_init(lib, lib.ball_pos[idx], lib.ball_vel[idx], jnp.zeros(7), k=5)
+    init = _knn_init(lib.ball_pos[idx], lib.ball_vel[idx], 5)
     np.testing.assert_allclose(init.q_f, lib.q_f[idx], atol=1e-12)
     np.testing.assert_allclose(init.qd_f, lib.qd_f[idx], atol=1e-12)
     np.testing.assert_allclose(init.T, lib.T[idx], atol=1e-12)
@@ -55,12 +70,12 @@ def test_knn_returns_the_stored_plan_for_a_stored_ball():
 
 
 def test_knn_skips_unconverged_entries_and_averages_one_face():
-    lib = _library()
-    got, dist = warmstart.knn(lib, lib.ball_pos[3], lib.ball_vel[3], k=4)  # entry 3 is INFEASIBLE
+    lib = LIB
+    got, dist = _knn(lib.ball_pos[3], lib.ball_vel[3], 4)  # entry 3 is INFEASIBLE
     assert 3 not in np.asarray(got) and bool(jnp.all(dist > 0))
     query_p, query_v = lib.ball_pos[3] + 0.01, lib.ball_vel[3]
-    init = warmstart.knn_init(lib, query_p, query_v, jnp.zeros(7), k=4)
-    idx, _ = warmstart.knn(lib, query_p, query_v, k=4)
+    init = _knn_init(query_p, query_v, 4)
+    idx, _ = _knn(query_p, query_v, 4)
     same = np.asarray(lib.face[idx] == lib.face[idx[0]])
     lo = np.asarray(lib.q_f[idx][same]).min(0)
     hi = np.asarray(lib.q_f[idx][same]).max(0)
