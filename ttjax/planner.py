@@ -319,7 +319,9 @@ def plan(
       spin: ball spin (..., 3) rad/s, known to the planner; default none.
       goal: the Focused Player's landing goal b_goal (..., 3); default the centre of the opponent's court.
       t_land: the Focused Player's flight time to the goal T_land (...), s; default ``config.t_land``.
-      q_rest: rest posture of the return (..., 7); default q0.
+      q_rest: rest posture of the return (..., 7); default q0; "optimise" chooses it by the resting-posture
+        optimisation of [K18] (59–63) (``ttjax.players.rest``): the strike is solved returning to q0, then
+        only the return is retargeted to the optimised posture and re-checked.
       params: the setup (default ``Params()``).
       init: a previous ``Plan`` of the same batch shape (warm start / online correction).
       config: ``PlannerConfig``.
@@ -327,6 +329,21 @@ def plan(
       A ``Plan`` with the broadcast batch shape of the inputs; check ``plan.status`` per ball.
     """
     _check_player(player)
+    if isinstance(q_rest, str):
+        return _plan_with_rest_posture(
+            q0,
+            qd0,
+            ball_pos,
+            ball_vel,
+            q_rest,
+            player=player,
+            spin=spin,
+            goal=goal,
+            t_land=t_land,
+            params=params,
+            init=init,
+            config=config,
+        )
     if player == "vhp":
         from ttjax.players import vhp
 
@@ -381,6 +398,33 @@ def plan(
     )
     out = _plan_flat(*args, params, flat(q_rest, 1), init_flat, player=player, config=config)
     return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)
+
+
+def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, goal, t_land, params, init, config):
+    if mode != "optimise":
+        raise ValueError(f"q_rest: expected an array of shape (..., 7) or 'optimise', got {mode!r}")
+    from ttjax.players import rest
+
+    out = plan(
+        q0,
+        qd0,
+        ball_pos,
+        ball_vel,
+        player=player,
+        spin=spin,
+        goal=goal,
+        t_land=t_land,
+        params=params,
+        init=init,
+        config=config,
+    )
+    batch, dtype = out.T.shape, out.T.dtype
+    vec = lambda a: jnp.broadcast_to(jnp.asarray(a, dtype), batch + (3,)).reshape(-1, 3)
+    flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[len(batch) :]), out._replace(multipliers=None))
+    new, _ = rest.with_rest_posture(
+        flat, vec(ball_pos), vec(ball_vel), vec(0.0 if spin is None else spin), Params() if params is None else params
+    )
+    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), new)._replace(multipliers=out.multipliers)
 
 
 def compile_planner(

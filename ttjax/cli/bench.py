@@ -91,3 +91,29 @@ def bench_fit(
     from ttjax.bench import fit
 
     fit.run(out=out, n_trials=trials, data=data)
+
+
+@bench_app.command("table2")
+def bench_table2(
+    out: Path = _OUT,
+    balls: int = typer.Option(200, help="Balls b_init ~ N(mu, 0.1^2 I), mu = left gun (SCIENCE.md §1)."),
+    players: str = typer.Option("vhp,focused,defensive", help="Comma-separated players (vhp: y = -0.7..-0.4)."),
+    library_balls: int = typer.Option(1000, help="k-NN warm-start library size per player (0 to skip)."),
+    shifts: str = typer.Option("0.2,0.4", help="Shifts of the test mean x, m (Fig. 7b)."),
+    k: int = typer.Option(1, help="Neighbours of the warm start."),
+    seed: int = typer.Option(3, help="Seed of the Table-2 balls."),
+    x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 or float32."),
+) -> None:
+    """[K18] Table 2: verified returns of VHP (4 planes), FP, DP; warm-start effect of a k-NN library."""
+    configure_jax(x64)
+    from ttjax.bench import table2
+
+    table2.run(
+        out,
+        balls=balls,
+        seed=seed,
+        players=[p for p in players.split(",") if p],
+        library_balls=library_balls,
+        shifts=[float(s) for s in shifts.split(",") if s],
+        k=k,
+    )
