@@ -21,8 +21,8 @@ def _after_launch(pos, vel, t=0.2):
     return pred.pos[-1], pred.vel[-1]
 
 
-BALL_A = _after_launch([0.0, -4.11, -0.76], [0.0, 4.0, 3.84])
-BALL_B = _after_launch([0.05, -4.11, -0.74], [0.1, 4.1, 3.80])
+BALL_A = _after_launch([0.4, -4.11, -0.76], [-1.08, 4.80, 3.84])  # the left gun's mean ball
+BALL_B = _after_launch([0.0, -4.11, -0.76], [0.0, 4.5, 3.6])
 NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])  # flies past the table
 
 
