@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ttjax import ball as ballmod
 from ttjax.ball import on_table, racket_contact, step_rk4, step_symplectic, table_rebound
 from ttjax.params import Params
 
@@ -134,18 +135,8 @@ class RacketSample(NamedTuple):
     active: jax.Array
 
 
-def _hermite(p0, p1, m0, m1, tau):
-    t2, t3 = tau * tau, tau * tau * tau
-    return (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + tau) * m0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * m1
-
-
-def _hermite_slope(p0, p1, m0, m1, tau):
-    t2 = tau * tau
-    return (6 * t2 - 6 * tau) * p0 + (3 * t2 - 4 * tau + 1) * m0 + (-6 * t2 + 6 * tau) * p1 + (3 * t2 - 2 * tau) * m1
-
-
-def _nonzero(x):
-    return jnp.where(jnp.abs(x) > 1e-300, x, 1.0)
+# The cubic Hermite interpolant of a step and a never-zero denominator, shared with ttjax.ball's events.
+_hermite, _hermite_slope, _nonzero = ballmod._hermite, ballmod._hermite_slope, ballmod._safe
 
 
 def _root(f0, f1, m0, m1):

@@ -123,6 +123,28 @@ def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
     return lo, hi
 
 
+class HitState(NamedTuple):
+    """Racket and predicted ball at the hitting time T of a decision vector (each (3,))."""
+
+    racket_pos: jax.Array
+    racket_normal: jax.Array  # of the face in use (face · normal of ttjax.kinematics)
+    racket_vel: jax.Array
+    ball_pos: jax.Array
+    ball_vel: jax.Array
+
+
+def hit_state(x: jax.Array, p: StrikeProblem) -> HitState:
+    """The racket (kinematics of q_f, q̇_f) and the ball (interpolated on the path) at T."""
+    q_f, qd_f, T = split(x)
+    tab = p.table
+    pos, rot = kinematics.racket_pose(q_f, p.params.wam)
+    normal = p.face * kinematics.racket_normal(rot)
+    vel = kinematics.racket_jacobian(q_f, p.params.wam) @ qd_f
+    b = targets.interpolate(tab.ball_pos, T, tab.dt)
+    bv = targets.interpolate(tab.ball_vel, T, tab.dt)
+    return HitState(pos, normal, vel, b, bv)
+
+
 class Window(NamedTuple):
     """Admissible hitting times on a predicted path and whether the ball can be hit at all."""
 

@@ -20,8 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import ball as ballmod
-from ttjax import kinematics, targets
-from ttjax.players.common import StrikeProblem, effort, limit_constraints, split
+from ttjax.players.common import StrikeProblem, effort, hit_state, limit_constraints
 
 __all__ = ["objective", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
 
@@ -34,14 +33,7 @@ NET_MARGIN = 0.05
 
 
 def _contact(x: jax.Array, p: StrikeProblem):
-    q_f, qd_f, T = split(x)
-    tab = p.table
-    pos, rot = kinematics.racket_pose(q_f, p.params.wam)
-    normal = p.face * kinematics.racket_normal(rot)
-    vel = kinematics.racket_jacobian(q_f, p.params.wam) @ qd_f
-    b = targets.interpolate(tab.ball_pos, T, tab.dt)
-    bv = targets.interpolate(tab.ball_vel, T, tab.dt)
-    return pos, normal, vel, b, bv
+    return hit_state(x, p)
 
 
 def _return(x: jax.Array, p: StrikeProblem) -> ballmod.ReturnFlight:

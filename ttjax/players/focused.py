@@ -16,8 +16,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ttjax import kinematics, targets
-from ttjax.players.common import StrikeProblem, effort, limit_constraints, split
+from ttjax import targets
+from ttjax.players.common import StrikeProblem, effort, hit_state, limit_constraints, split
 
 __all__ = ["objective", "equalities", "inequalities"]
 
@@ -34,12 +34,9 @@ def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
 
 def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """(31–33) stacked: 9 residuals, in metres-equivalent units."""
-    q_f, qd_f, T = split(x)
+    T = split(x)[2]
     tab = p.table
-    pos, rot = kinematics.racket_pose(q_f, p.params.wam)
-    normal = p.face * kinematics.racket_normal(rot)
-    vel = kinematics.racket_jacobian(q_f, p.params.wam) @ qd_f
-    b = targets.interpolate(tab.ball_pos, T, tab.dt)
+    pos, normal, vel, b, _ = hit_state(x, p)
     n_des = targets.interpolate(tab.racket_normal, T, tab.dt)
     n_des = n_des / jnp.linalg.norm(n_des)
     v_des = targets.interpolate(tab.racket_vel, T, tab.dt)
