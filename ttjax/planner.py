@@ -287,13 +287,6 @@ def _plan_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, 
     return _solve_flat(prep, params, player=player, config=config)
 
 
-def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
-    a = jnp.asarray(value, dtype)
-    if a.ndim == 0 or a.shape[-1] != size:
-        raise ValueError(f"{name}: expected shape (..., {size}), got {a.shape}")
-    return a
-
-
 def plan(
     q0,
     qd0,
@@ -361,43 +354,23 @@ def plan(
         )
     params = Params() if params is None else params
     config = PlannerConfig() if config is None else config
-    dtype = jnp.result_type(jnp.asarray(ball_pos), float)
-    q0 = _as_vector("q0", q0, 7, dtype)
-    qd0 = _as_vector("qd0", qd0, 7, dtype)
-    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
-    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
-    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
-    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
-    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
-    t_land = jnp.asarray(config.t_land if t_land is None else t_land, dtype)
-    batch = jnp.broadcast_shapes(
-        q0.shape[:-1],
-        qd0.shape[:-1],
-        ball_pos.shape[:-1],
-        ball_vel.shape[:-1],
-        spin.shape[:-1],
-        goal.shape[:-1],
-        q_rest.shape[:-1],
-        t_land.shape,
+    f = common.flatten_inputs(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land)
+    init_flat = None if init is None else common.flatten_like(init, f.batch)
+    out = _plan_flat(
+        f.q0,
+        f.qd0,
+        f.ball_pos,
+        f.ball_vel,
+        f.spin,
+        f.goal,
+        f.t_land,
+        params,
+        f.q_rest,
+        init_flat,
+        player=player,
+        config=config,
     )
-    n = 1
-    for d in batch:
-        n *= d
-    flat = lambda a, k: jnp.broadcast_to(a, batch + a.shape[a.ndim - k :]).reshape((n,) + a.shape[a.ndim - k :])
-    args = (
-        flat(q0, 1),
-        flat(qd0, 1),
-        flat(ball_pos, 1),
-        flat(ball_vel, 1),
-        flat(spin, 1),
-        flat(goal, 1),
-        jnp.broadcast_to(t_land, batch).reshape(n),
-    )
-    init_flat = (
-        None if init is None else jax.tree.map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), init)
-    )
-    out = _plan_flat(*args, params, flat(q_rest, 1), init_flat, player=player, config=config)
-    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)
+    return common.unflatten(out, f.batch)
 
 
 def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, goal, t_land, params, init, config):

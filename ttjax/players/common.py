@@ -28,6 +28,10 @@ __all__ = [
     "initial_guess",
     "SHOULDER",
     "REACH",
+    "FlatInputs",
+    "flatten_inputs",
+    "unflatten",
+    "flatten_like",
 ]
 
 SHOULDER = jnp.array([0.0, 0.0, -0.346])
@@ -211,3 +215,77 @@ def initial_guess(
     qd_max = jnp.asarray(params.wam.qd_max, q0.dtype)
     qd_f = jnp.clip(qd_f, -0.9 * qd_max, 0.9 * qd_max)
     return join(q_f, qd_f, t_guess), face, jnp.minimum(err_p, err_m)
+
+
+def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
+    a = jnp.asarray(value, dtype)
+    if a.ndim == 0 or a.shape[-1] != size:
+        raise ValueError(f"{name}: expected shape (..., {size}), got {a.shape}")
+    return a
+
+
+class FlatInputs(NamedTuple):
+    """Planner inputs broadcast to one batch shape and flattened to (n, ...) for a vmapped planner."""
+
+    q0: jax.Array
+    qd0: jax.Array
+    ball_pos: jax.Array
+    ball_vel: jax.Array
+    spin: jax.Array
+    goal: jax.Array
+    t_land: jax.Array
+    q_rest: jax.Array
+    extra: tuple
+    batch: tuple
+
+
+def flatten_inputs(
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params: Params, t_land_default: float, extra: tuple = ()
+) -> FlatInputs:
+    """Check shapes (errors name the argument), fill defaults, broadcast to the common batch shape, flatten.
+
+    Defaults: no spin, the centre of the opponent's court as goal, ``t_land_default``, q_rest = q0.
+    ``extra`` holds further per-ball scalars (e.g. the VHP plane).
+    """
+    dtype = jnp.result_type(jnp.asarray(ball_pos), float)
+    q0 = _as_vector("q0", q0, 7, dtype)
+    qd0 = _as_vector("qd0", qd0, 7, dtype)
+    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
+    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
+    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
+    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
+    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
+    t_land = jnp.asarray(t_land_default if t_land is None else t_land, dtype)
+    extra = tuple(jnp.asarray(e, dtype) for e in extra)
+    vectors = (q0, qd0, ball_pos, ball_vel, spin, goal, q_rest)
+    batch = jnp.broadcast_shapes(*(v.shape[:-1] for v in vectors), t_land.shape, *(e.shape for e in extra))
+    n = 1
+    for d in batch:
+        n *= d
+    vec = lambda a: jnp.broadcast_to(a, batch + a.shape[-1:]).reshape((n,) + a.shape[-1:])
+    sca = lambda a: jnp.broadcast_to(a, batch).reshape(n)
+    return FlatInputs(
+        vec(q0),
+        vec(qd0),
+        vec(ball_pos),
+        vec(ball_vel),
+        vec(spin),
+        vec(goal),
+        sca(t_land),
+        vec(q_rest),
+        tuple(sca(e) for e in extra),
+        tuple(batch),
+    )
+
+
+def unflatten(tree, batch: tuple):
+    """Reshape the leading axis (n,) of every leaf of a flat planner output back to ``batch``."""
+    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), tree)
+
+
+def flatten_like(tree, batch: tuple):
+    """Flatten the leading ``batch`` dimensions of every leaf (e.g. an ``init`` Plan) to one axis."""
+    n = 1
+    for d in batch:
+        n *= d
+    return jax.tree.map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), tree)

@@ -36,6 +36,7 @@ from ttjax import ik, targets, trajectory
 from ttjax.params import Params, WAMParams
 from ttjax.plan_types import Plan, PlanStatus
 from ttjax.planner import PlannerConfig
+from ttjax.players import common
 from ttjax.players.common import EFFORT_SCALE, REACH, SHOULDER
 
 __all__ = [
@@ -307,13 +308,6 @@ def _plan_vhp_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_re
     return jax.vmap(one)(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, y_vhp)
 
 
-def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
-    a = jnp.asarray(value, dtype)
-    if a.ndim == 0 or a.shape[-1] != size:
-        raise ValueError(f"{name}: expected shape (..., {size}), got {a.shape}")
-    return a
-
-
 def plan_vhp(
     q0,
     qd0,
@@ -343,30 +337,24 @@ def plan_vhp(
     params = Params() if params is None else params
     config = PlannerConfig() if config is None else config
     vhp = VHPConfig() if vhp is None else vhp
-    dtype = jnp.result_type(jnp.asarray(ball_pos), float)
-    q0 = _as_vector("q0", q0, 7, dtype)
-    qd0 = _as_vector("qd0", qd0, 7, dtype)
-    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
-    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
-    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
-    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
-    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
-    t_land = jnp.asarray(config.t_land if t_land is None else t_land, dtype)
-    y_vhp = jnp.asarray(y_vhp, dtype)
-    batch = jnp.broadcast_shapes(
-        q0.shape[:-1], qd0.shape[:-1], ball_pos.shape[:-1], ball_vel.shape[:-1], spin.shape[:-1],
-        goal.shape[:-1], q_rest.shape[:-1], t_land.shape, y_vhp.shape,
-    )  # fmt: skip
-    n = 1
-    for d in batch:
-        n *= d
-    vec = lambda a: jnp.broadcast_to(a, batch + a.shape[-1:]).reshape((n,) + a.shape[-1:])
-    sca = lambda a: jnp.broadcast_to(a, batch).reshape(n)
+    f = common.flatten_inputs(
+        q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land, extra=(y_vhp,)
+    )
     out = _plan_vhp_flat(
-        vec(q0), vec(qd0), vec(ball_pos), vec(ball_vel), vec(spin), vec(goal), sca(t_land), params, vec(q_rest),
-        sca(y_vhp), config=config, vhp=vhp,
-    )  # fmt: skip
-    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)
+        f.q0,
+        f.qd0,
+        f.ball_pos,
+        f.ball_vel,
+        f.spin,
+        f.goal,
+        f.t_land,
+        params,
+        f.q_rest,
+        f.extra[0],
+        config=config,
+        vhp=vhp,
+    )
+    return common.unflatten(out, f.batch)
 
 
 # [M11]'s four-stage movement ----------------------------------------------------------------------------
