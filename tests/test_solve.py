@@ -18,7 +18,7 @@ import pytest
 
 from ttjax.solve import Multipliers, Solution, SolverConfig, Status, solve
 
-CONFIG = SolverConfig(max_iterations=60, grad_tol=1e-10, feasibility_tol=1e-10)
+CONFIG = SolverConfig(max_iterations=100, grad_tol=1e-10, feasibility_tol=1e-10)
 INF = np.inf
 SQRT3 = np.sqrt(3.0)
 
@@ -294,11 +294,18 @@ def test_vmap_equals_loop():
     x0, (index, p), (lower, upper), valid = batch()
     mult = cold_multipliers(len(ROWS))
     single = jax.jit(one)
-    for i in [row(label) for label in ("hs7", "hs71", "ball_active", "infeasible", "nan_args")]:
+    batched = zoo()
+    for label in ("hs7", "hs71", "ball_active", "qp", "infeasible", "nan_args"):
+        i = row(label)
         m = jax.tree.map(lambda leaf, i=i: leaf[i], mult)
         looped = single(x0[i], (index[i], p[i]), (lower[i], upper[i]), m, valid[i])
-        for a, b in zip(jax.tree.leaves(looped), jax.tree.leaves(zoo()), strict=True):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-10, atol=1e-12)
+        other = jax.tree.map(lambda a, i=i: a[i], batched)
+        if label == "infeasible":
+            # It ends when the trust region collapses at rounding level, which batched and unbatched
+            # linear algebra reach after slightly different numbers of steps, with multipliers diverging.
+            looped, other = looped[:5], other[:5]  # x, status, cost and violations
+        for a, b in zip(jax.tree.leaves(looped), jax.tree.leaves(other), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-12, err_msg=label)
 
 
 def test_warm_start():

@@ -28,17 +28,21 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
 * The multipliers are updated (λ ← λ + ρ c_eq, μ ← max(0, μ + ρ c_in)) as soon as the inner stationarity
   has dropped by ``inner_rtol`` since the last update, or after ``max_inner`` steps; the penalty grows by
   ``penalty_growth`` when, after a real inner solve, the violation did not shrink by
-  ``feasibility_decrease``. The update is folded into the next step (the constraint-curvature part of the
-  Hessian is one step old there), so every iteration costs exactly one derivative evaluation and two
-  n × n eigendecompositions, whatever happens.
+  ``feasibility_decrease``. In addition, every accepted interior Newton step moves the multipliers to
+  those of its linearised KKT system, λ + ρ(c_eq + J_eq s) (the stabilised-SQP update), so near the
+  solution the iteration is a primal-dual Newton method with superlinear convergence at moderate ρ, also
+  when the equality Jacobian is rank-deficient (a 3-vector racket normal for a 2-dof direction). Updates
+  are folded into the next step (the constraint-curvature part of the Hessian is one step old there; if
+  that step fails, the point is re-evaluated rather than the region shrunk), so an iteration costs one
+  derivative evaluation and one or two n × n eigendecompositions.
 
 Why this and not SQP or an interior-point method: the cost of an iteration is fixed and small (no QP
 subproblem, no active-set changes, no (n + m)-sized KKT system with inertia correction), nonconvex and
 temporarily infeasible problems are handled by the penalty, the multipliers make an exact warm start for
 the next re-plan of the same ball (online corrections at 25–50 Hz), and the same code runs per ball under
-``vmap`` on a GPU. Exact Hessians keep the iteration count low (≈ 10–15 for strike-like problems with 15
-variables, 9 equalities and 28 inequalities; 10–30 for the Hock–Schittkowski tests), which is what the
-latency budget depends on.
+``vmap`` on a GPU. Exact Hessians keep the iteration count low (≈ 15 for a synthetic strike problem with 15
+variables, 9 equalities and 28 inequalities; ≈ 20–40 for the Focused Player's problems from ball-gun
+balls; 10–60 for the Hock–Schittkowski tests), which is what the latency budget depends on.
 
 Loop: ``lax.while_loop`` with a per-problem ``done`` flag. Alone (the single-ball latency case) it stops as
 soon as the problem converges; under ``vmap`` JAX runs it until every element is done, freezing the finished
@@ -109,12 +113,15 @@ class SolverConfig:
       multiplier_max: safeguard |λ|, μ ≤ multiplier_max.
       check_args: a NaN anywhere in the floating-point leaves of ``args`` makes the problem INVALID (turn
         off for args that legitimately hold NaN, e.g. as padding).
+      newton_multipliers: after an accepted interior Newton step, move the multipliers to those of the
+        step's linearised KKT system, λ + ρ(c + J s) (stabilised SQP), without waiting for an inner solve.
+        Much faster on the strike problems (curved, rank-deficient racket constraints).
     """
 
     max_iterations: int = 50
     grad_tol: float = 1e-6
     feasibility_tol: float = 1e-6
-    penalty: float = 1.0
+    penalty: float = 10.0
     penalty_growth: float = 10.0
     penalty_max: float = 1e8
     feasibility_decrease: float = 0.1
@@ -126,6 +133,7 @@ class SolverConfig:
     warm_penalty_factor: float = 0.01
     multiplier_max: float = 1e10
     check_args: bool = True
+    newton_multipliers: bool = True
 
 
 # A pytree without leaves, so a config can also travel through jit as an ordinary argument.
@@ -197,6 +205,7 @@ class _State(NamedTuple):
     stat_ref: jax.Array  # stationarity right after the last multiplier update
     viol_ref: jax.Array  # violation measure at the last multiplier update
     k: jax.Array  # loop iterations; the first only evaluates x0, so Newton steps = k − 1
+    stale: jax.Array  # the point's Hessian predates a multiplier update whose step was rejected
     done: jax.Array
     ok: jax.Array  # False: INVALID
 
@@ -313,12 +322,16 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     """
     p, lam, mu, rho = state.point, state.lam, state.mu, state.rho
     first = state.k == 0
+    # Re-evaluate the current point instead of stepping (as at k = 0) when the step taken with the
+    # one-step-old curvature right after a multiplier update failed: the stale model, not the radius, was
+    # the problem, and repeating it would only shrink the region.
+    refresh = first | state.stale
     dtype = p.x.dtype
     eps = jnp.finfo(dtype).eps
 
     # Multiplier update, folded into this step.
     solved = state.stat <= jnp.maximum(config.grad_tol, config.inner_rtol * state.stat_ref)
-    update = (solved | (state.inner >= config.max_inner)) & ~first
+    update = (solved | (state.inner >= config.max_inner)) & ~refresh
     w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
     viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(jnp.abs(jnp.maximum(p.g, -mu / rho)), initial=0.0))
     # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
@@ -335,20 +348,28 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     stat_ref = jnp.where(update, stat_new, state.stat_ref)
     # Projected Newton: variables at a bound are held if the gradient pushes them out. Variables that the
     # step would carry out of the box are pinned at the bound they hit (or stay, if already there) and the
-    # step is re-solved on the remaining face, so projection does not spoil the Newton step.
+    # step is re-solved on the remaining face (a second pass, only when needed), so projection does not
+    # spoil the Newton step.
     at_lower, at_upper = p.x <= lower, p.x >= upper
     held0 = (at_lower & (grad > 0.0)) | (at_upper & (grad < 0.0))
 
-    def solve_on_face(carry):  # at most two passes; the second only if the first pinned a variable
-        held, s_pinned, _, _, _, k = carry
+    def solve_on_face(carry):
+        held, s_pinned, k, _, _ = carry
         d = _trust_region_step(hess, grad + _mm(hess, s_pinned), state.radius, ~held)
         pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
         s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
-        return held | pinned, s_next, d, held, s_pinned, jnp.where(jnp.any(pinned), k + 1, 2)
+        stop = ~jnp.any(pinned) | (k >= 1)
+        return (
+            jnp.where(stop, held, held | pinned),
+            jnp.where(stop, s_pinned, s_next),
+            k + 1,
+            jnp.where(stop, d, jnp.zeros_like(d)),
+            stop,
+        )
 
     zeros = jnp.zeros_like(p.x)
-    _, _, d, held, s_pinned, _ = lax.while_loop(
-        lambda c: c[-1] < 2, solve_on_face, (held0, zeros, zeros, held0, zeros, jnp.asarray(0))
+    held, s_pinned, _, d, _ = lax.while_loop(
+        lambda c: ~c[-1], solve_on_face, (held0, zeros, jnp.asarray(0), zeros, jnp.asarray(False))
     )
     d_ok = jnp.all(jnp.isfinite(d)) & jnp.all(jnp.isfinite(s_pinned))
     s_newton = jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x
@@ -364,7 +385,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
 
     use_newton = d_ok & (model_decrease(s_newton) >= 0.5 * model_decrease(s_cauchy))
     s = jnp.where(use_newton, s_newton, s_cauchy)
-    x_trial = jnp.where(first, p.x, p.x + s)
+    x_trial = jnp.where(refresh, p.x, p.x + s)
     s = x_trial - p.x
     s_norm = jnp.sqrt(_mm(s, s))
     predicted = model_decrease(s)
@@ -377,17 +398,25 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     ratio = jnp.where(predicted > 0.0, actual / jnp.where(predicted > 0.0, predicted, 1.0), -jnp.inf)
     noise = 100.0 * eps * (1.0 + jnp.abs(merit))  # below this, decreases are rounding
     accept = trial_ok & (s_norm > 0.0) & ((ratio > 1e-4) | ((predicted <= noise) & (actual >= -noise)))
-    accept = jnp.where(first, trial_ok, accept)
+    accept = jnp.where(refresh, trial_ok, accept)
     radius = jnp.where(
         ratio < 0.25,
         0.25 * jnp.where(s_norm > 0.0, s_norm, state.radius),
         jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
     )
-    radius = jnp.where(first | ((predicted <= noise) & accept), state.radius, radius)
+    radius = jnp.where(refresh | update | ((predicted <= noise) & accept), state.radius, radius)
     x_scale = 1.0 + jnp.max(jnp.abs(p.x))
     radius = jnp.clip(radius, eps * x_scale, config.max_radius)
     stall = jnp.maximum(config.step_tol, 100.0 * eps) * x_scale  # no progress possible at this precision
     point = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial, p)
+    # Local phase: after a successful interior Newton step, take the multipliers of the step's linearised
+    # KKT system, λ + ρ(c + J s) (the stabilised-SQP update), instead of waiting for an inner solve.
+    newton_step = accept & ~refresh & use_newton & (s_norm < 0.99 * state.radius) & (ratio > 0.5)
+    newton_step = newton_step & config.newton_multipliers
+    lam_lin = jnp.clip(lam + rho * (p.h + _mm(p.jh, s)), -config.multiplier_max, config.multiplier_max)
+    mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + _mm(p.jg, s)), 0.0), config.multiplier_max)
+    lam = jnp.where(newton_step, lam_lin, lam)
+    mu = jnp.where(newton_step, mu_lin, mu)
 
     grad, _ = _model(point, lam, mu, rho)
     stat, viol_kkt, compl = _kkt(point, grad, lam, mu, rho, lower, upper)
@@ -400,10 +429,11 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
         rho=rho,
         radius=radius,
         stat=stat,
-        inner=jnp.where(first, 0, inner + accept.astype(inner.dtype)),
+        inner=jnp.where(first, 0, inner + (accept & ~refresh).astype(inner.dtype)),
         stat_ref=jnp.where(first, stat, stat_ref),
         viol_ref=viol_ref,
         k=state.k + 1,
+        stale=update & ~accept,
         done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,
     )
@@ -511,6 +541,7 @@ def solve(
         stat_ref=jnp.asarray(jnp.inf, dtype),
         viol_ref=jnp.asarray(jnp.inf, dtype),
         k=jnp.asarray(0, jnp.int32),
+        stale=jnp.asarray(False),
         done=~ok,
         ok=ok,
     )
