@@ -135,3 +135,48 @@ def test_tracking_controller_mjx():
     assert float(jnp.max(jnp.abs(err))) < 2e-3
     assert float(jnp.max(jnp.abs(tau))) > 0.1  # the controller did work (the arm moved against gravity)
     assert np.all(np.abs(np.asarray(tau)) <= np.asarray(tau_max) + 1e-12)
+
+
+def test_kinematic_torques_hold_gravity(frozen_run):
+    """Kinematic tracking reports the inverse dynamics of the motion: at rest, the gravity torques."""
+    from ttjax import dynamics
+
+    _, result, trace = frozen_run
+    g = np.asarray(dynamics.gravity_torques(jnp.asarray(POSTURE), dynamics.arm_dynamics()))
+    assert np.max(np.abs(g)) > 1.0
+    np.testing.assert_allclose(trace.tau[:, 0], np.broadcast_to(g, trace.tau[:, 0].shape), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(result.peak_tau[0], np.abs(g), rtol=1e-9)
+    assert not bool(result.torque_violation[0])
+
+
+@pytest.fixture(scope="module")
+def ekf_run():
+    """The EKF in the loop: four balls seen at 60 Hz with 1 cm noise and 10 % outliers, arm at rest."""
+    n, ticks = 4, 250
+    cfg = sim.SimConfig(player="hold", estimator="ekf")
+    conds = sim.batch_conditions([sim.make_conditions(gun="centre", obs_noise=0.01, outlier_prob=0.1)] * n)
+    env = sim.make_env(cfg)
+    run = jax.jit(lambda k, c: sim.rollout(k, c, cfg, env, n_ticks=ticks)[0])
+    return cfg, run(sim.trial_keys(5, n), conds), ticks
+
+
+def test_ekf_in_loop_tracks_the_ball(ekf_run):
+    cfg, state, ticks = ekf_run
+    frames = int(np.floor(ticks * cfg.dt * cfg.camera_rate + 1e-9))
+    assert bool(np.all(np.asarray(state.ekf_ready)))
+    # Every delivered frame was buffered, accepted or rejected by the gate.
+    np.testing.assert_array_equal(np.asarray(state.n_obs + state.n_rejected), frames)
+    assert int(np.sum(state.n_rejected)) > 0  # 10 % outliers of 0.3 m are gated out
+    pos_err = np.linalg.norm(np.asarray(state.est_pos - state.flight.pos), axis=-1)
+    vel_err = np.linalg.norm(np.asarray(state.est_vel - state.flight.vel), axis=-1)
+    # Better than one raw frame (3-D error ≈ 1.6 σ = 1.6 cm) and a velocity within 0.3 m/s after 30 frames.
+    assert np.all(pos_err < 0.012), pos_err
+    assert np.all(vel_err < 0.3), vel_err
+    np.testing.assert_allclose(np.asarray(state.ekf.t), state.tick * cfg.dt, atol=cfg.dt + 1e-12)
+
+
+def test_ekf_config_rejected_when_impossible():
+    with pytest.raises(ValueError, match="ekf_process_noise"):
+        sim.SimConfig(estimator="ekf", ekf_process_noise=-1.0).validate()
+    with pytest.raises(ValueError, match="n_obs_start"):
+        sim.SimConfig(estimator="ekf", n_obs_start=2).validate()

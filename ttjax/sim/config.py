@@ -19,6 +19,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
+from ttjax.filter import FilterConfig
 from ttjax.params import Params
 
 __all__ = ["SimConfig", "Conditions", "GUN_SIDES", "gun_mean", "INIT_POSTURES", "make_conditions"]
@@ -58,9 +59,17 @@ class SimConfig:
         ("plane": a simple virtual-hitting-plane player from ttjax's IK and targets; "hold": never moves),
         or a hashable callable with the ``ttjax.sim.players.PlayerFn`` signature.
       estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics);
-        "ekf" (``ttjax.filter``) is reserved and currently rejected by ``validate``.
-      kinematic: True replaces MJX stepping by perfect tracking (q from the plan); torques are then not
-        computed (NaN). False steps the arm with ``mjx.step`` under the computed-torque controller.
+        "ekf": ``ttjax.filter``'s EKF ([K18] App. B) on the camera frames — started by the robust fit of the
+        first ``n_obs_start`` frames, then predict/gate/update per frame with the *model* physics, the
+        estimate flown forward to the present between frames and over the camera latency.
+      ekf_obs_noise: the EKF's observation σ, m (None: each trial's camera noise, at least 1 mm).
+      ekf_process_noise: the EKF's white-noise acceleration density q, m²/s³.
+      ekf_gate: the EKF's rejection gate, in σ of a 1-D Gaussian (None: accept every frame).
+      ekf_estimate_spin: fit the spin in the EKF's initial fit (prior: the trial's ``model_spin``, σ 500
+        rad/s); off by default, so the filter and planner use ``model_spin``.
+      kinematic: True replaces MJX stepping by perfect tracking (q from the plan); the torques reported are
+        then the inverse dynamics of the tracked motion (``ttjax.dynamics``). False steps the arm with
+        ``mjx.step`` under the computed-torque controller.
       contacts: keep MuJoCo's arm–table contacts in the MJX model (off by default: the arm never reaches
         the table in these strikes, and collision detection dominates MJX's cost).
       dt: control tick, s (2 ms: 500 Hz, SCIENCE.md §3).
@@ -86,10 +95,24 @@ class SimConfig:
     min_hit_time: float = 0.02
     kp: float = 900.0
     kd: float = 60.0
+    ekf_obs_noise: float | None = None
+    ekf_process_noise: float = 0.1
+    ekf_gate: float | None = 3.0
+    ekf_estimate_spin: bool = False
 
     @property
     def n_ticks(self) -> int:
         return int(round(self.duration / self.dt))
+
+    def filter_config(self) -> FilterConfig:
+        """The EKF's static configuration (its observation σ is set per trial by the loop when unset)."""
+        return FilterConfig(
+            n_init=self.n_obs_start,
+            obs_noise=0.01 if self.ekf_obs_noise is None else self.ekf_obs_noise,
+            process_noise=self.ekf_process_noise,
+            gate=self.ekf_gate,
+            estimate_spin=self.ekf_estimate_spin,
+        )
 
     @property
     def plan_every(self) -> int:
@@ -101,8 +124,14 @@ class SimConfig:
         """Raise ValueError naming the field of an impossible value."""
         if self.estimator not in ("true", "ekf"):
             raise ValueError(f"estimator: expected 'true' or 'ekf', got {self.estimator!r}")
-        if self.estimator == "ekf":
-            raise ValueError("estimator: 'ekf' is not wired into the closed loop yet; use 'true'")
+        if self.ekf_obs_noise is not None and not self.ekf_obs_noise > 0:
+            raise ValueError(f"ekf_obs_noise: must be positive (or unset), got {self.ekf_obs_noise}")
+        if not self.ekf_process_noise >= 0:
+            raise ValueError(f"ekf_process_noise: must be >= 0, got {self.ekf_process_noise}")
+        if self.ekf_gate is not None and not self.ekf_gate > 0:
+            raise ValueError(f"ekf_gate: must be positive (or unset), got {self.ekf_gate}")
+        if self.n_obs_start < 3 and self.estimator == "ekf":
+            raise ValueError(f"n_obs_start: the EKF's initial fit needs >= 3 observations, got {self.n_obs_start}")
         for name in ("dt", "duration", "camera_rate", "check_rate", "kp", "kd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")

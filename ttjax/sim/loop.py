@@ -20,7 +20,9 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    of ``ttjax.ball.predict``), then the racket contact (14–16) if the ball reaches the racket face during
    the tick: the contact set (42) is tested at the crossing time of the ball's signed distance to the
    racket plane, interpolated between ticks, so fast balls cannot tunnel through the racket.
-4. the cameras and the estimator.
+4. the cameras and the estimator: the "true" estimator, or the EKF of ``ttjax.filter`` whose frame-rate
+   updates and initial fits run at the batch level behind scalar ``lax.cond``s (``ekf_observe``,
+   ``ekf_start``), like the planner.
 
 MuJoCo's own ball contacts stay off: its soft contacts give too little restitution at 2 ms. The MJX ball
 body is not synchronised with the simulated ball (nothing in MJX touches it).
@@ -28,13 +30,16 @@ body is not synchronised with the simulated ball (nothing in MJX touches it).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from ttjax import ball as ballmod
+from ttjax import filter as filtermod
 from ttjax import kinematics
+from ttjax.filter import FilterState
 from ttjax.params import Params
 from ttjax.plan_types import Plan, PlanStatus
 from ttjax.sim import gun as gunmod
@@ -56,23 +61,31 @@ __all__ = [
 ]
 
 
+TRUE_RESET_GAP = 0.1
+"""The "true" estimator accepts any frame after this long without an accepted one, s."""
+
+
 class SimEnv(NamedTuple):
-    """The MJX side of the simulator (None fields in kinematic mode)."""
+    """The MuJoCo side of the simulator: the MJX model and arm indices (None in kinematic mode), and the
+    arm's rigid-body parameters for the torques of kinematic tracking (``ttjax.dynamics``)."""
 
     model: Any  # mjx.Model
     arm_qpos: Any  # np.ndarray (7,)
     arm_qvel: Any
     actuators: Any
+    dynamics: Any = None  # ttjax.dynamics.ArmDynamics
 
 
 def make_env(cfg: SimConfig) -> SimEnv:
-    """Load ``scenes/scene.xml`` into MJX (``contacts`` off unless configured); empty env if kinematic."""
-    if cfg.kinematic:
-        return SimEnv(None, None, None, None)
+    """Load ``scenes/scene.xml`` into MJX (``contacts`` off unless configured), or, in kinematic mode, only
+    the arm's inertial parameters."""
     import mujoco
-    from mujoco import mjx
 
-    from ttjax import scene
+    from ttjax import dynamics, scene
+
+    if cfg.kinematic:
+        return SimEnv(None, None, None, None, dynamics.arm_dynamics(scene.load_model()))
+    from mujoco import mjx
 
     m = scene.load_model()
     if not cfg.contacts:
@@ -104,6 +117,7 @@ class Stats(NamedTuple):
     peak_qd: jax.Array
     peak_tau: jax.Array
     limit_violation: jax.Array
+    torque_violation: jax.Array
     min_distance: jax.Array
 
 
@@ -130,16 +144,26 @@ class State(NamedTuple):
     est_vel: jax.Array
     n_obs: jax.Array
     n_rejected: jax.Array
+    seen_tick: jax.Array
     pend_ok: jax.Array
     pend_tick: jax.Array
     pend_pos: jax.Array
     pend_vel: jax.Array
+    obs_new: jax.Array
+    obs_pos: jax.Array
+    obs_t: jax.Array
+    ekf: FilterState
+    ekf_ready: jax.Array
+    buf_t: jax.Array
+    buf_pos: jax.Array
+    buf_n: jax.Array
     plan: Plan
     plan_start: jax.Array
     has_plan: jax.Array
     n_replans: jax.Array
     n_plan_calls: jax.Array
     first_plan_time: jax.Array
+    plan_est_error: jax.Array
     stats: Stats
     init_pos: jax.Array
     init_vel: jax.Array
@@ -151,7 +175,10 @@ class TrialResult(NamedTuple):
     landing: first table-plane crossing after the hit (NaN without one). hit_time: s since launch (NaN if
     missed). hit_offset: ‖P⊥(b − r)‖ at impact, m (NaN if missed). min_distance: closest racket-centre to
     ball-centre distance before the impact (or overall), m. peak_qd, peak_tau: max |q̇| (rad/s) and |τ| (N·m)
-    per joint (τ NaN in kinematic mode). limit_violation: a joint left its position or speed range.
+    per joint (kinematic mode: the inverse dynamics of the tracked motion). limit_violation: a joint left its
+    position or speed range. torque_violation: a joint's torque reached its limit (MJX: the controller
+    saturated; kinematic: the motion needs more torque than the WAM has). plan_est_error: the estimator's
+    ball position error when the first plan was accepted, m.
     """
 
     outcome: jax.Array
@@ -164,10 +191,12 @@ class TrialResult(NamedTuple):
     peak_qd: jax.Array
     peak_tau: jax.Array
     limit_violation: jax.Array
+    torque_violation: jax.Array
     n_replans: jax.Array
     n_plan_calls: jax.Array
     n_obs: jax.Array
     first_plan_time: jax.Array
+    plan_est_error: jax.Array
     plan_T: jax.Array
     plan_status: jax.Array
     init_pos: jax.Array
@@ -217,26 +246,40 @@ def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> Stat
         impact=Hit(nan, nan, nan3, nan3, nan3, nan3, nan3),
         q=q,
         qd=zero7,
-        tau=jnp.full_like(q, jnp.nan if cfg.kinematic else 0.0),
+        tau=jnp.zeros_like(q),
         data=data,
         racket=_racket(q, zero7, cond.sim),
         est_pos=pos,
         est_vel=vel,
         n_obs=jnp.zeros((), jnp.int32),
         n_rejected=jnp.zeros((), jnp.int32),
+        seen_tick=jnp.zeros((), jnp.int32),
         pend_ok=jnp.zeros((), bool),
         pend_tick=jnp.zeros((), jnp.int32),
         pend_pos=pos,
         pend_vel=vel,
+        obs_new=jnp.zeros((), bool),
+        obs_pos=pos,
+        obs_t=jnp.zeros((), dtype),
+        ekf=FilterState(
+            jnp.concatenate([pos, vel]),
+            jnp.eye(6, dtype=dtype),
+            cond.model_spin,
+            jnp.zeros((), dtype),
+            jnp.zeros((), dtype),
+        ),
+        ekf_ready=jnp.zeros((), bool),
+        buf_t=jnp.zeros((cfg.n_obs_start,), dtype),
+        buf_pos=jnp.zeros((cfg.n_obs_start, 3), dtype),
+        buf_n=jnp.zeros((), jnp.int32),
         plan=plan,
         plan_start=jnp.zeros((), dtype),
         has_plan=jnp.zeros((), bool),
         n_replans=jnp.zeros((), jnp.int32),
         n_plan_calls=jnp.zeros((), jnp.int32),
         first_plan_time=nan,
-        stats=Stats(
-            zero7, jnp.where(cfg.kinematic, jnp.nan, 0.0) + zero7, jnp.zeros((), bool), jnp.asarray(jnp.inf, dtype)
-        ),
+        plan_est_error=nan,
+        stats=Stats(zero7, zero7, jnp.zeros((), bool), jnp.zeros((), bool), jnp.asarray(jnp.inf, dtype)),
         init_pos=pos,
         init_vel=vel,
     )
@@ -268,8 +311,12 @@ def control_torque(env: SimEnv, data, q_d, qd_d, qdd_d, kp: float, kd: float, to
 def _arm_step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv):
     t = state.tick * cfg.dt
     if cfg.kinematic:
+        # Perfect tracking; τ is the inverse dynamics of the desired motion at the tick's start.
+        from ttjax.dynamics import inverse_dynamics
+
+        tau = inverse_dynamics(*desired(state, t), env.dynamics)
         q1, qd1, _ = desired(state, t + cfg.dt)
-        return q1, qd1, state.tau, None
+        return q1, qd1, tau, None
     from mujoco import mjx
 
     q_d, qd_d, qdd_d = desired(state, t)
@@ -300,16 +347,16 @@ def racket_crossing(b0, b1, v0, v1, r0: Racket, r1: Racket, radius_ball, radius_
     return crosses & (lateral <= radius_racket), tau, side, lateral, b, n, v0 + tau * (v1 - v0)
 
 
-def _fly_estimate(pos, vel, cond: Conditions, dt):
+def _fly_estimate(pos, vel, spin, cond: Conditions, dt):
     """Propagate the estimate by dt with the model physics (bounce included)."""
-    f = ballmod._flight_step(
-        _empty_flight(pos, vel), 0.0, cond.model_spin, cond.model, dt, ballmod.step_symplectic, True
-    )
+    f = ballmod._flight_step(_empty_flight(pos, vel), 0.0, spin, cond.model, dt, ballmod.step_symplectic, True)
     return f.pos, f.vel
 
 
-def _estimator(state: State, b1, v1, cond: Conditions, cfg: SimConfig):
-    """Cameras and the "true" estimator: returns the updated estimator fields."""
+def _camera(state: State, b1, v1, cond: Conditions, cfg: SimConfig):
+    """The cameras: a frame of the ball at the end of this tick (if due and seen) enters the latency queue;
+    returns the queue fields and the frame delivered now, if any: (fields, deliver, position, velocity,
+    frame time)."""
     tick1 = state.tick + 1
     key = jax.random.fold_in(state.key, tick1)
     meas, seen = gunmod.observe(key, b1, cond)
@@ -320,25 +367,115 @@ def _estimator(state: State, b1, v1, cond: Conditions, cfg: SimConfig):
     pend_pos = jnp.where(frame, meas, state.pend_pos)
     pend_vel = jnp.where(frame, v1, state.pend_vel)
     deliver = pend_ok & (pend_tick <= tick1)
-    # Predict the estimate to now with the model; a delivered frame of time t_m is flown forward to now.
-    est_pos, est_vel = _fly_estimate(state.est_pos, state.est_vel, cond, cfg.dt)
-    age = (tick1 - (pend_tick - lat_ticks)) * cfg.dt
-    m_pos, m_vel = pend_pos, pend_vel
+    fields = dict(pend_ok=pend_ok & ~deliver, pend_tick=pend_tick, pend_pos=pend_pos, pend_vel=pend_vel)
+    return fields, deliver, pend_pos, pend_vel, (pend_tick - lat_ticks) * cfg.dt
+
+
+def _estimator(state: State, b1, v1, cond: Conditions, cfg: SimConfig):
+    """Cameras and the estimator's per-tick part: returns the updated estimator fields.
+
+    "true": a delivered frame (true velocity, measured position) is flown forward to now with the model and
+    replaces the estimate unless it is further than ``gate`` from it. "ekf": the estimate is flown forward
+    one tick; the delivered frame is handed to ``ekf_observe`` (at the batch level, see ``rollout``).
+    """
+    tick1 = state.tick + 1
+    fields, deliver, m_pos, m_vel, t_m = _camera(state, b1, v1, cond, cfg)
+    spin = state.ekf.spin if cfg.estimator == "ekf" else cond.model_spin
+    est_pos, est_vel = _fly_estimate(state.est_pos, state.est_vel, spin, cond, cfg.dt)
+    if cfg.estimator == "ekf":
+        return dict(est_pos=est_pos, est_vel=est_vel, obs_new=deliver, obs_pos=m_pos, obs_t=t_m, **fields)
+    age = tick1 * cfg.dt - t_m
     for _ in range(4):
         m_pos, m_vel = ballmod.step_symplectic(m_pos, m_vel, cond.model_spin, age / 4, cond.model.ball)
     far = jnp.linalg.norm(m_pos - est_pos) > cond.gate
-    reject = deliver & (state.n_obs > 0) & far
+    # After TRUE_RESET_GAP without an accepted frame the estimate itself is suspect (e.g. it started on an
+    # outlier): the next frame is accepted whatever its distance.
+    stale = (tick1 - state.seen_tick) * cfg.dt > TRUE_RESET_GAP
+    reject = deliver & (state.n_obs > 0) & far & ~stale
     accept = deliver & ~reject
     return dict(
         est_pos=jnp.where(accept, m_pos, est_pos),
         est_vel=jnp.where(accept, m_vel, est_vel),
         n_obs=state.n_obs + accept,
         n_rejected=state.n_rejected + reject,
-        pend_ok=pend_ok & ~deliver,
-        pend_tick=pend_tick,
-        pend_pos=pend_pos,
-        pend_vel=pend_vel,
+        seen_tick=jnp.where(accept, tick1, state.seen_tick),
+        **fields,
     )
+
+
+def _filter_config(cond: Conditions, cfg: SimConfig) -> filtermod.FilterConfig:
+    """The EKF's configuration for one trial: ``cfg.filter_config()`` with the trial's spin as the spin
+    prior and, unless ``ekf_obs_noise`` is set, the trial's camera σ (≥ 1 mm) as the observation σ.
+
+    These two fields enter the filter only arithmetically, so they may be traced per-trial arrays here.
+    """
+    base = cfg.filter_config()
+    noise = jnp.maximum(cond.obs_noise, 1e-3) if cfg.ekf_obs_noise is None else base.obs_noise
+    return dataclasses.replace(base, obs_noise=noise, spin_prior=cond.model_spin)
+
+
+def _estimate_now(fs: FilterState, now, cond: Conditions):
+    """The filter's mean flown from its time to ``now`` (the camera latency) with the model physics."""
+    age = now - fs.t
+    p, v = filtermod.transition(fs.mean[:3], fs.mean[3:], fs.spin, jnp.maximum(age, 1e-9), cond.model)
+    keep = age > 0
+    return jnp.where(keep, p, fs.mean[:3]), jnp.where(keep, v, fs.mean[3:])
+
+
+def ekf_observe(state: State, cond: Conditions, cfg: SimConfig) -> State:
+    """Hand the frame delivered this tick to the EKF (one trial): before the filter starts it joins the
+    buffer of the initial fit; after, one predict/gate/update step ([K18] App. B) at the frame's time."""
+    fcfg = _filter_config(cond, cfg)
+    new, ready = state.obs_new, state.ekf_ready
+    add = new & ~ready
+    idx = jnp.minimum(state.buf_n, cfg.n_obs_start - 1)
+    buf_t = jnp.where(add, state.buf_t.at[idx].set(state.obs_t), state.buf_t)
+    buf_pos = jnp.where(add, state.buf_pos.at[idx].set(state.obs_pos), state.buf_pos)
+    upd = new & ready
+    fs, info = filtermod.filter_step(state.ekf, state.obs_pos, state.obs_t, cond.model, fcfg, observed=upd)
+    ekf = jax.tree_util.tree_map(lambda a, b: jnp.where(upd, a, b), fs, state.ekf)
+    acc = upd & info.accepted
+    p, v = _estimate_now(ekf, state.tick * cfg.dt, cond)
+    return state._replace(
+        buf_t=buf_t,
+        buf_pos=buf_pos,
+        buf_n=state.buf_n + add,
+        ekf=ekf,
+        est_pos=jnp.where(acc, p, state.est_pos),
+        est_vel=jnp.where(acc, v, state.est_vel),
+        n_obs=state.n_obs + add + acc,
+        n_rejected=state.n_rejected + (upd & ~info.accepted),
+        obs_new=jnp.zeros((), bool),
+    )
+
+
+def ekf_start(state: State, cond: Conditions, cfg: SimConfig) -> State:
+    """Start the EKF of one trial once its buffer holds ``n_obs_start`` frames: the robust joint fit of
+    state and spin on them (``ttjax.filter.init_state``), flown forward to now."""
+    start = ~state.ekf_ready & (state.buf_n >= cfg.n_obs_start)
+    fs, fit = filtermod.init_state(state.buf_t, state.buf_pos, None, cond.model, _filter_config(cond, cfg))
+    ok = start & fit.ok
+    p, v = _estimate_now(fs, state.tick * cfg.dt, cond)
+    return state._replace(
+        ekf=jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), fs, state.ekf),
+        ekf_ready=state.ekf_ready | ok,
+        est_pos=jnp.where(ok, p, state.est_pos),
+        est_vel=jnp.where(ok, v, state.est_vel),
+        # A failed fit (too few usable frames) starts over on the next frames.
+        buf_n=jnp.where(start & ~fit.ok, 0, state.buf_n),
+    )
+
+
+def _estimator_batch(states: State, conds: Conditions, cfg: SimConfig) -> State:
+    """The EKF's frame-rate part at the batch level, behind scalar ``lax.cond``s so that its updates run
+    only at ticks where some trial received a frame, and its initial fits only where one is due."""
+    if cfg.estimator != "ekf":
+        return states
+    observe = jax.vmap(lambda s, c: ekf_observe(s, c, cfg))
+    start = jax.vmap(lambda s, c: ekf_start(s, c, cfg))
+    states = jax.lax.cond(jnp.any(states.obs_new), lambda s: observe(s, conds), lambda s: s, states)
+    due = ~states.ekf_ready & (states.buf_n >= cfg.n_obs_start)
+    return jax.lax.cond(jnp.any(due), lambda s: start(s, conds), lambda s: s, states)
 
 
 def step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv) -> State:
@@ -373,12 +510,14 @@ def step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv) -> State:
 
     wam = sim.wam
     q_lo, q_hi = jnp.asarray(wam.q_min, q1.dtype), jnp.asarray(wam.q_max, q1.dtype)
+    tau_max = jnp.asarray(wam.torque_max, tau.dtype)
     violation = jnp.any((q1 < q_lo) | (q1 > q_hi) | (jnp.abs(qd1) > jnp.asarray(wam.qd_max, q1.dtype)))
     dist = jnp.linalg.norm(fl1.pos - racket1.pos)
     stats = Stats(
         peak_qd=jnp.maximum(state.stats.peak_qd, jnp.abs(qd1)),
         peak_tau=jnp.maximum(state.stats.peak_tau, jnp.abs(tau)),
         limit_violation=state.stats.limit_violation | violation,
+        torque_violation=state.stats.torque_violation | jnp.any(jnp.abs(tau) >= tau_max * (1.0 - 1e-9)),
         min_distance=jnp.where(state.hit, state.stats.min_distance, jnp.minimum(state.stats.min_distance, dist)),
     )
     return state._replace(
@@ -411,7 +550,8 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
     )
     before_hit = t < states.plan_start + states.plan.T - cfg.min_hit_time
     may = jnp.where(states.has_plan, cfg.replan_rate > 0, True) & jnp.where(states.has_plan, before_hit, True)
-    want = (states.n_obs >= cfg.n_obs_start) & in_front & ~states.hit & may & states.flight.active
+    started = states.ekf_ready if cfg.estimator == "ekf" else states.n_obs >= cfg.n_obs_start
+    want = started & in_front & ~states.hit & may & states.flight.active
 
     def run(states: State) -> State:
         q_d, qd_d, _ = jax.vmap(desired)(states, t)
@@ -436,6 +576,11 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
             n_replans=states.n_replans + (accept & states.has_plan),
             has_plan=states.has_plan | accept,
             first_plan_time=jnp.where(accept & ~states.has_plan, t, states.first_plan_time),
+            plan_est_error=jnp.where(
+                accept & ~states.has_plan,
+                jnp.linalg.norm(states.est_pos - states.flight.pos, axis=-1),
+                states.plan_est_error,
+            ),
             n_plan_calls=states.n_plan_calls + want,
         )
 
@@ -458,10 +603,12 @@ def result(state: State, cond: Conditions) -> TrialResult:
         peak_qd=state.stats.peak_qd,
         peak_tau=state.stats.peak_tau,
         limit_violation=state.stats.limit_violation,
+        torque_violation=state.stats.torque_violation,
         n_replans=state.n_replans,
         n_plan_calls=state.n_plan_calls,
         n_obs=state.n_obs,
         first_plan_time=state.first_plan_time,
+        plan_est_error=state.plan_est_error,
         plan_T=jnp.where(state.has_plan, state.plan_start + state.plan.T, jnp.nan),
         plan_status=state.plan.status,
         init_pos=state.init_pos,
@@ -495,6 +642,7 @@ def rollout(
     def body(states, _):
         states = jax.lax.cond(states.tick[0] % every == 0, lambda s: plan_step(s, conds, cfg), lambda s: s, states)
         states = vstep(states, conds)
+        states = _estimator_batch(states, conds, cfg)
         trace = None
         if record:
             trace = Trace(states.flight.pos, states.flight.vel, states.q, states.qd, states.tau, states.racket.pos)

@@ -3,6 +3,8 @@
 The simulator never depends on how a plan is made. ``get_player`` maps a name to a ``PlayerFn``:
 
 * "vhp", "focused", "defensive": ``ttjax.planner.plan`` ([M11]; [K18] §4–5), imported when first used;
+  "vhp@Y" is the VHP player of ``ttjax.players.vhp.plan_vhp`` with its plane at y = Y m (e.g. "vhp@-0.7",
+  the planes of [K18] Table 2);
 * "plane": a compact virtual-hitting-plane player ([M11] §IV, [K18] §6.1) assembled from ttjax's own
   pieces — ``ball.predict`` to the plane y = y_VHP after the bounce, the boundary value problem (21) for
   the outgoing velocity (``targets.outgoing_velocity``), the inverted racket model (16)
@@ -26,7 +28,17 @@ from ttjax import ik, targets, trajectory
 from ttjax.params import Params
 from ttjax.plan_types import Plan, PlanStatus
 
-__all__ = ["PlayerFn", "get_player", "make_plan", "hold_player", "fixed_player", "plane_player", "PLANNER_PLAYERS"]
+__all__ = [
+    "PlayerFn",
+    "get_player",
+    "is_player",
+    "vhp_plane",
+    "make_plan",
+    "hold_player",
+    "fixed_player",
+    "plane_player",
+    "PLANNER_PLAYERS",
+]
 
 PlayerFn = Callable[..., Plan]
 PLANNER_PLAYERS = ("vhp", "focused", "defensive")
@@ -126,6 +138,33 @@ def _planner_player(name: str) -> PlayerFn:
     return player
 
 
+def _vhp_plane_player(y_vhp: float) -> PlayerFn:
+    from ttjax.players import vhp
+
+    def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
+        return vhp.plan_vhp(
+            q0, qd0, ball_pos, ball_vel, spin=spin, goal=goal, t_land=t_land, params=params, y_vhp=y_vhp
+        )
+
+    return player
+
+
+def vhp_plane(name: str) -> float | None:
+    """The plane height Y of a "vhp@Y" player name, or None if ``name`` is not of that form."""
+    if not isinstance(name, str) or not name.startswith("vhp@"):
+        return None
+    try:
+        y = float(name[4:])
+    except ValueError:
+        return None
+    return y if -3.0 < y < 0.0 else None
+
+
+def is_player(name) -> bool:
+    """Whether ``get_player`` accepts ``name``."""
+    return callable(name) or name in player_names() or vhp_plane(name) is not None
+
+
 _BUILTIN = {"hold": hold_player, "plane": plane_player}
 
 
@@ -138,7 +177,9 @@ def get_player(player: str | PlayerFn) -> PlayerFn:
         return _BUILTIN[player]
     if player in PLANNER_PLAYERS:
         return _planner_player(player)
-    known = ", ".join([*PLANNER_PLAYERS, *_BUILTIN])
+    if vhp_plane(player) is not None:
+        return _vhp_plane_player(vhp_plane(player))
+    known = ", ".join([*PLANNER_PLAYERS, *_BUILTIN, "vhp@Y (plane at y = Y m, -3 < Y < 0)"])
     raise ValueError(f"player: unknown {player!r} (expected one of {known})")
 
 

@@ -15,12 +15,14 @@ Config (TOML; every key optional, unknown keys are errors naming the key)::
     [sim]                    # static loop settings (ttjax.sim.SimConfig fields except player/replan_rate)
     kinematic = true
     duration = 2.2
+    ekf_process_noise = 0.1  # EKF settings when the estimator axis holds "ekf" (also ekf_obs_noise,
+                             #   ekf_gate, ekf_estimate_spin)
 
     [params.sim]             # overrides of ttjax.params for the true physics (e.g. ball.drag = 0.15)
     [params.model]           # overrides for the physics the estimator and planner assume
 
     [axes]                   # lists (grid: every combination; random: uniform choice, or {min, max})
-    player = ["plane"]       # names of ttjax.sim.players.get_player
+    player = ["plane"]       # names of ttjax.sim.players.get_player ("vhp@-0.6": VHP with its plane at y)
     replan_rate = [0.0]      # Hz, 0 = plan once
     estimator = ["true"]
     gun = ["centre"]         # left | centre | right (SCIENCE.md §1)
@@ -75,6 +77,10 @@ _SIM_KEYS = {
     "min_hit_time": float,
     "kp": float,
     "kd": float,
+    "ekf_obs_noise": float,
+    "ekf_process_noise": float,
+    "ekf_gate": float,
+    "ekf_estimate_spin": bool,
 }
 _STATIC_AXES = ("player", "replan_rate", "estimator")
 
@@ -110,10 +116,11 @@ def _choice(options):
 
 
 def _player(key, v):
-    from ttjax.sim.players import player_names
+    from ttjax.sim.players import is_player, player_names
 
-    if not isinstance(v, str) or v not in player_names():
-        raise SweepError(f"{key}: unknown player {v!r} (expected one of {', '.join(player_names())})")
+    if not isinstance(v, str) or not is_player(v):
+        known = ", ".join([*player_names(), "vhp@Y (plane at y = Y m)"])
+        raise SweepError(f"{key}: unknown player {v!r} (expected one of {known})")
     return v
 
 
@@ -378,9 +385,9 @@ def _rows(cfg: SweepConfig, chunk_id: int, items, result) -> dict[str, list]:
         cols[k] = [json.dumps(v) if isinstance(v, (tuple, list)) or v is None else v for v in vals]
     cols["outcome"] = r["outcome"][:n].astype(np.int32)
     cols["outcome_name"] = [outcome_name(o) for o in r["outcome"][:n]]
-    for k in ("valid", "hit", "limit_violation"):
+    for k in ("valid", "hit", "limit_violation", "torque_violation"):
         cols[k] = r[k][:n].astype(bool)
-    for k in ("hit_time", "hit_offset", "min_distance", "first_plan_time", "plan_T"):
+    for k in ("hit_time", "hit_offset", "min_distance", "first_plan_time", "plan_est_error", "plan_T"):
         cols[k] = r[k][:n].astype(float)
     for k in ("n_replans", "n_plan_calls", "n_obs", "plan_status"):
         cols[k] = r[k][:n].astype(np.int32)
@@ -560,6 +567,7 @@ def summarize(out: str | Path, plots: bool = True) -> list[dict]:
             "mean_hit_offset": float(np.mean(offs)) if offs else float("nan"),
             "mean_replans": float(np.mean([t["n_replans"][i] for i in idx])),
             "limit_violations": sum(t["limit_violation"][i] for i in idx),
+            "torque_violations": sum(t["torque_violation"][i] for i in idx),
         }
         rows.append(row)
     with (out / "summary.csv").open("w", newline="") as f:
