@@ -50,12 +50,38 @@ def median_time(fn: Callable, *args, repeats: int = 5) -> tuple[float, list[floa
     return statistics.median(times), times
 
 
-def report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], record: dict[str, Any], out: Path) -> Path:
-    """Print ``rows`` as a table and write ``record`` (plus the machine) to ``out/<name>.json``."""
+def report(
+    name: str,
+    columns: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    record: dict[str, Any],
+    out: Path,
+    quiet: bool = False,
+) -> Path:
+    """Print ``rows`` as a table and write ``record`` (plus the machine) to ``out/<name>.json``.
+
+    Call it after each measured row with ``quiet`` (only the last row is printed) to keep a partial record
+    of a long benchmark; the file is replaced atomically.
+    """
     from rich.console import Console
     from rich.table import Table
 
     info = machine()
+    if quiet:
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{name}.json"
+        payload = {"benchmark": name, "machine": info, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **record}
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(payload, indent=2) + "\n")
+        tmp.replace(path)
+        print(
+            f"{name}: "
+            + ", ".join(
+                f"{c}={v:.4g}" if isinstance(v, float) else f"{c}={v}" for c, v in zip(columns, rows[-1], strict=True)
+            ),
+            flush=True,
+        )
+        return path
     table = Table(title=f"ttjax bench {name} — {info['backend']}: {', '.join(sorted(set(info['devices'])))}")
     for c in columns:
         table.add_column(c, justify="right")

@@ -37,25 +37,49 @@ def run(
     player: str = "plane",
     kinematic: bool = False,
     repeats: int = 3,
+    estimator: str = "true",
+    replan_rate: float = 25.0,
+    bare: bool = True,
 ) -> Path:
+    """Time ``steps`` ticks (0: whole trials of ``SimConfig.duration``) per batch size; see module doc.
+
+    The JSON record is rewritten after every batch size, so a run cut short keeps what it measured.
+    """
     from ttjax import sim
     from ttjax.sim.loop import make_env, rollout
 
-    cfg = sim.SimConfig(player=player, kinematic=kinematic, replan_rate=25.0)
+    cfg = sim.SimConfig(player=player, kinematic=kinematic, estimator=estimator)
     cfg.validate()
+    steps = cfg.n_ticks if steps <= 0 else steps
     env = make_env(cfg)
     env_mjx = env if not kinematic else make_env(sim.SimConfig(kinematic=False))
     rows, records = [], []
+    cols = ["batch", "steps", "compile s", "loop s", "env-steps/s", "trials/min", "bare mjx steps/s", "loop/bare"]
+    rec = {
+        "player": player,
+        "kinematic": kinematic,
+        "estimator": estimator,
+        "replan_rate": replan_rate,
+        "trial_ticks": cfg.n_ticks,
+        "results": records,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    name = f"sim-{player}-{estimator}-{'kin' if kinematic else 'mjx'}".replace("@", "")
+    path = None
     for b in batches:
-        conds = sim.batch_conditions([sim.make_conditions(gun=g) for g in ("left", "centre", "right")] * ((b + 2) // 3))
+        conds = sim.batch_conditions(
+            [sim.make_conditions(gun=g, replan_rate=replan_rate) for g in ("left", "centre", "right")] * ((b + 2) // 3)
+        )
         conds = jax.tree_util.tree_map(lambda x, b=b: x[:b], conds)
         keys = sim.trial_keys(0, b)
         loop = lambda k, c: rollout(k, c, cfg, env, n_ticks=steps)[1].outcome
         fn, t_compile = compile_time(loop, keys, conds)
         t_loop, _ = median_time(fn, keys, conds, repeats=repeats)
-        bare, ds = _bare(env_mjx, b, steps)
-        fb, t_compile_bare = compile_time(bare, ds)
-        t_bare, _ = median_time(fb, ds, repeats=repeats)
+        t_compile_bare = t_bare = float("nan")
+        if bare:
+            fb_in = _bare(env_mjx, b, steps)
+            fb, t_compile_bare = compile_time(fb_in[0], fb_in[1])
+            t_bare, _ = median_time(fb, fb_in[1], repeats=repeats)
         sps = b * steps / t_loop
         tpm = sps / cfg.n_ticks * 60.0
         bare_sps = b * steps / t_bare
@@ -73,12 +97,5 @@ def run(
                 bare_env_steps_per_s=bare_sps,
             )
         )
-    cols = ["batch", "steps", "compile s", "loop s", "env-steps/s", "trials/min", "bare mjx steps/s", "loop/bare"]
-    rec = {
-        "player": player,
-        "kinematic": kinematic,
-        "trial_ticks": cfg.n_ticks,
-        "results": records,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-    }
-    return report("sim", cols, rows, rec, out)
+        path = report(name, cols, rows, rec, out, quiet=b != batches[-1])
+    return path

@@ -31,9 +31,12 @@ def bench_ball(
 def bench_sim(
     out: Path = _OUT,
     batches: str = typer.Option("256,1024,4096,16384,65536", help="Comma-separated batch sizes (trials)."),
-    steps: int = typer.Option(50, help="Control ticks (2 ms) timed per batch."),
+    steps: int = typer.Option(0, help="Control ticks (2 ms) timed per batch (0: whole trials)."),
     player: str = typer.Option("plane", help="Player of the closed loop (see ttjax.sim.players)."),
     kinematic: bool = typer.Option(False, "--kinematic/--mjx", help="Perfect tracking instead of MJX stepping."),
+    estimator: str = typer.Option("true", help="Estimator of the closed loop: true | ekf."),
+    replan_rate: float = typer.Option(25.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
+    bare: bool = typer.Option(True, "--bare/--no-bare", help="Also time bare vmap(mjx.step) per batch."),
     x64: bool = typer.Option(False, "--x64/--x32", help="Benchmark in float64 or float32."),
     repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
 ) -> None:
@@ -48,6 +51,9 @@ def bench_sim(
         player=player,
         kinematic=kinematic,
         repeats=repeats,
+        estimator=estimator,
+        replan_rate=replan_rate,
+        bare=bare,
     )
 
 

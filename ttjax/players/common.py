@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ttjax import ball as ballmod
 from ttjax import ik, kinematics, targets, trajectory
@@ -34,7 +35,7 @@ __all__ = [
     "flatten_like",
 ]
 
-SHOULDER = jnp.array([0.0, 0.0, -0.346])
+SHOULDER = np.array([0.0, 0.0, -0.346])
 """Shoulder centre of the hanging WAM in the base frame (the first joint's offset ZSFE, pointing down)."""
 
 REACH = 1.10
@@ -168,7 +169,7 @@ def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, marg
     t = pred.t
     bounce_ok = pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
     after = t > pred.table.time + margin
-    dist = jnp.linalg.norm(pred.pos - SHOULDER, axis=-1)
+    dist = jnp.linalg.norm(pred.pos - SHOULDER.astype(pred.pos.dtype), axis=-1)
     above = pred.pos[..., 2] > params.table.z + params.ball.ball_radius
     ok = after & (dist < REACH) & above  # samples after a floor contact rest on the floor: not above
     any_ok = jnp.any(ok)

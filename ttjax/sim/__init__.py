@@ -3,8 +3,8 @@ controller, the WAM in MuJoCo MJX (or perfect tracking), ball flight and contact
 
 Public API::
 
-    cfg = SimConfig(player="plane", replan_rate=25.0)          # static: recompiles when changed
-    conds = batch_conditions([make_conditions(gun="left", obs_noise=0.02)] * 64)
+    cfg = SimConfig(player="plane", estimator="ekf")          # static: recompiles when changed
+    conds = batch_conditions([make_conditions(gun="left", obs_noise=0.02, replan_rate=25.0)] * 64)
     result, _ = simulate(trial_keys(seed=0, n=64), conds, cfg)  # TrialResult, one entry per trial
     Outcome(int(result.outcome[0]))
 

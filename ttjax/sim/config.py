@@ -76,8 +76,7 @@ class SimConfig:
       duration: simulated time per trial, s (must cover the incoming flight and the return's landing).
       camera_rate: observations per second (60 Hz vision).
       n_obs_start: observations before the first plan (N = 12, [K18] §6).
-      replan_rate: re-planning rate, Hz ([K18] §6: 25, or 50 with strong spin); 0 plans once.
-      check_rate: while no plan is accepted, how often (Hz) the player is asked (the one-shot rate).
+      check_rate: while no plan is accepted, how often (Hz) a player that plans once is asked.
       min_hit_time: an update is rejected if it would hit sooner than this, s.
       kp, kd: PD gains of the tracking controller, 1/s² and 1/s (natural frequency √kp).
     """
@@ -90,7 +89,6 @@ class SimConfig:
     duration: float = 2.2
     camera_rate: float = 60.0
     n_obs_start: int = 12
-    replan_rate: float = 0.0
     check_rate: float = 50.0
     min_hit_time: float = 0.02
     kp: float = 900.0
@@ -114,11 +112,11 @@ class SimConfig:
             estimate_spin=self.ekf_estimate_spin,
         )
 
-    @property
-    def plan_every(self) -> int:
-        """Ticks between planner calls: the re-planning period, or the one-shot check period."""
-        rate = self.replan_rate if self.replan_rate > 0 else self.check_rate
-        return max(1, int(round(1.0 / (rate * self.dt))))
+    def plan_period(self, replan_rate: jax.Array) -> jax.Array:
+        """Ticks between planner calls of a trial re-planning at ``replan_rate`` Hz (0: the one-shot check
+        period ``1/check_rate``), at least 1; traced, so trials of different rates share one program."""
+        rate = jnp.where(replan_rate > 0, replan_rate, self.check_rate)
+        return jnp.maximum(1, jnp.round(1.0 / (rate * self.dt))).astype(jnp.int32)
 
     def validate(self) -> None:
         """Raise ValueError naming the field of an impossible value."""
@@ -135,8 +133,6 @@ class SimConfig:
         for name in ("dt", "duration", "camera_rate", "check_rate", "kp", "kd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
-        if self.replan_rate < 0:
-            raise ValueError(f"replan_rate: must be >= 0 (0 plans once), got {self.replan_rate}")
         if self.n_obs_start < 1:
             raise ValueError(f"n_obs_start: must be >= 1, got {self.n_obs_start}")
         if self.camera_rate * self.dt > 1:
@@ -159,6 +155,7 @@ class Conditions:
       gate: an observation further than this from the estimate's prediction is rejected, m (true estimator).
       q_init: initial (and rest) posture (7,), rad.
       goal: landing goal b_goal (3,), m. t_land: T_land, s.
+      replan_rate: re-planning rate, Hz ([K18] §6: 25, or 50 with strong spin); 0 plans once.
       sim: the true physics (ball and table) and the WAM's limits. model: the physics the estimator and
         planner assume (model mismatch: sim ≠ model).
     """
@@ -178,6 +175,7 @@ class Conditions:
     q_init: jax.Array
     goal: jax.Array
     t_land: jax.Array
+    replan_rate: jax.Array
     sim: Params
     model: Params
 
@@ -204,6 +202,7 @@ def make_conditions(
     posture: str | tuple[float, ...] = "centre",
     goal: tuple[float, float, float] | None = None,
     t_land: float = 0.6,
+    replan_rate: float = 0.0,
     sim: Params | None = None,
     model: Params | None = None,
     dtype=None,
@@ -214,6 +213,8 @@ def make_conditions(
     makes the Magnus force of (9) point down. With ``spin_known`` False the estimator and planner assume
     no spin and C_L = 0 ([K18] Fig. 9b). ``goal`` defaults to the centre of the opponent's court.
     """
+    if not replan_rate >= 0:
+        raise ValueError(f"replan_rate: must be >= 0 (0 plans once), got {replan_rate}")
     dtype = jnp.result_type(float) if dtype is None else dtype
     sim = Params() if sim is None else sim
     model = sim if model is None else model
@@ -245,6 +246,7 @@ def make_conditions(
         q_init=a(q),
         goal=a(goal),
         t_land=a(t_land),
+        replan_rate=a(replan_rate),
         sim=_leafify(sim, dtype),
         model=_leafify(model, dtype),
     )

@@ -8,7 +8,8 @@ runs only at planning ticks and only when some ball needs it, instead of as a ma
 
 Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
 
-1. planning ticks (every 1/replan_rate s, or 1/check_rate s until the first plan when planning once):
+1. planning ticks (per trial every 1/replan_rate s, or 1/check_rate s until the first plan when planning
+   once; the rate is a per-trial condition, so trials of several rates share one compiled program):
    after N observations, while the estimated ball is still in front of the racket and the current strike
    has not reached its hitting time, the player plans from the arm's *desired* state now and the current
    estimate (already propagated to now, which subtracts the elapsed time). An update replaces the current
@@ -549,9 +550,11 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
         states.est_vel[..., 1] > 0
     )
     before_hit = t < states.plan_start + states.plan.T - cfg.min_hit_time
-    may = jnp.where(states.has_plan, cfg.replan_rate > 0, True) & jnp.where(states.has_plan, before_hit, True)
+    replans = conds.replan_rate > 0
+    may = jnp.where(states.has_plan, replans & before_hit, True)
+    due = states.tick % cfg.plan_period(conds.replan_rate) == 0
     started = states.ekf_ready if cfg.estimator == "ekf" else states.n_obs >= cfg.n_obs_start
-    want = started & in_front & ~states.hit & may & states.flight.active
+    want = due & started & in_front & ~states.hit & may & states.flight.active
 
     def run(states: State) -> State:
         q_d, qd_d, _ = jax.vmap(desired)(states, t)
@@ -636,11 +639,10 @@ def rollout(
     """
     n_ticks = cfg.n_ticks if n_ticks is None else n_ticks
     states = jax.vmap(lambda k, c: reset(k, c, cfg, env))(keys, conds)
-    every = cfg.plan_every
     vstep = jax.vmap(lambda s, c: step(s, c, cfg, env))
 
     def body(states, _):
-        states = jax.lax.cond(states.tick[0] % every == 0, lambda s: plan_step(s, conds, cfg), lambda s: s, states)
+        states = plan_step(states, conds, cfg)
         states = vstep(states, conds)
         states = _estimator_batch(states, conds, cfg)
         trace = None

@@ -12,7 +12,7 @@ Config (TOML; every key optional, unknown keys are errors naming the key)::
     seed = 0                 # seed of the random-mode draws
     out = "sweep-results/default"
 
-    [sim]                    # static loop settings (ttjax.sim.SimConfig fields except player/replan_rate)
+    [sim]                    # static loop settings (ttjax.sim.SimConfig fields except player/estimator)
     kinematic = true
     duration = 2.2
     ekf_process_noise = 0.1  # EKF settings when the estimator axis holds "ekf" (also ekf_obs_noise,
@@ -61,6 +61,10 @@ import numpy as np
 __all__ = ["SweepError", "SweepConfig", "load_sweep", "parse_sweep", "plan_chunks", "run_sweep", "summarize", "wilson"]
 
 
+MAX_CACHED_SIMULATORS = 8
+"""Compiled simulators a ``run_sweep`` cache keeps (one per player × estimator × [sim] settings)."""
+
+
 class SweepError(ValueError):
     """An invalid sweep configuration; the message names the key."""
 
@@ -82,7 +86,7 @@ _SIM_KEYS = {
     "ekf_gate": float,
     "ekf_estimate_spin": bool,
 }
-_STATIC_AXES = ("player", "replan_rate", "estimator")
+_STATIC_AXES = ("player", "estimator")
 
 
 def _check_number(key, v, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
@@ -353,6 +357,7 @@ def _conditions_for(cfg: SweepConfig, cond: dict, dtype):
         posture=cond["posture"],
         goal=goal,
         t_land=cond["t_land"],
+        replan_rate=cond["replan_rate"],
         sim=sim_p,
         model=model_p,
         dtype=dtype,
@@ -469,10 +474,11 @@ def run_sweep(
                 return
             ch = chunks[k]
             st = ch["static"]
-            scfg = SimConfig(player=st["player"], replan_rate=st["replan_rate"], estimator=st["estimator"], **cfg.sim)
+            scfg = SimConfig(player=st["player"], estimator=st["estimator"], **cfg.sim)
             skey = (scfg,)
             if skey not in simulators:
-                simulators.clear()
+                while len(simulators) >= MAX_CACHED_SIMULATORS:  # keep memory bounded, drop the oldest
+                    simulators.pop(next(iter(simulators)))
                 if scfg.kinematic not in env_cache:
                     env_cache[scfg.kinematic] = make_env(scfg)
                 simulators[skey] = make_simulator(scfg, env_cache[scfg.kinematic])
