@@ -61,7 +61,7 @@ import numpy as np
 __all__ = ["SweepError", "SweepConfig", "load_sweep", "parse_sweep", "plan_chunks", "run_sweep", "summarize", "wilson"]
 
 
-MAX_CACHED_SIMULATORS = 8
+MAX_CACHED_SIMULATORS = 12
 """Compiled simulators a ``run_sweep`` cache keeps (one per player × estimator × [sim] settings)."""
 
 
