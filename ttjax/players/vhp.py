@@ -125,7 +125,8 @@ def plane_crossing(pred: ballmod.Prediction, y_vhp: jax.Array | float, params: P
     b = pos[k] + tau * (pos[k + 1] - pos[k])
     bv = vel[k] + tau * (vel[k + 1] - vel[k])
     reach_ok = jnp.linalg.norm(b - SHOULDER.astype(b.dtype)) < REACH
-    above = b[2] > params.table.z + params.ball.ball_radius
+    # Above the table top, or already past the table's edge (where a ball may drop below its level).
+    above = (b[2] > params.table.z + params.ball.ball_radius) | (b[1] > params.table.y_edge)
     return Crossing(time, b, bv, bounce_ok & any_cross & reach_ok & above)
 
 
