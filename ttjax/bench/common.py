@@ -50,6 +50,17 @@ def median_time(fn: Callable, *args, repeats: int = 5) -> tuple[float, list[floa
     return statistics.median(times), times
 
 
+def write_record(name: str, record: dict[str, Any], out: Path) -> Path:
+    """Write ``record`` (plus the machine and time) to ``out/<name>.json``, replacing it atomically."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.json"
+    payload = {"benchmark": name, "machine": machine(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **record}
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(path)
+    return path
+
+
 def report(
     name: str,
     columns: Sequence[str],
@@ -66,14 +77,8 @@ def report(
     from rich.console import Console
     from rich.table import Table
 
-    info = machine()
     if quiet:
-        out.mkdir(parents=True, exist_ok=True)
-        path = out / f"{name}.json"
-        payload = {"benchmark": name, "machine": info, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **record}
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(payload, indent=2) + "\n")
-        tmp.replace(path)
+        path = write_record(name, record, out)
         print(
             f"{name}: "
             + ", ".join(
@@ -82,15 +87,13 @@ def report(
             flush=True,
         )
         return path
+    info = machine()
     table = Table(title=f"ttjax bench {name} — {info['backend']}: {', '.join(sorted(set(info['devices'])))}")
     for c in columns:
         table.add_column(c, justify="right")
     for row in rows:
         table.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in row])
     Console().print(table)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{name}.json"
-    payload = {"benchmark": name, "machine": info, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **record}
-    path.write_text(json.dumps(payload, indent=2) + "\n")
+    path = write_record(name, record, out)
     print(f"wrote {path}")
     return path

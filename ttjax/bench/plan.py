@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax import ball, targets
-from ttjax.bench.common import report
+from ttjax.bench.common import report, write_record
 from ttjax.params import Params
 from ttjax.plan_types import PlanStatus
 from ttjax.planner import PlannerConfig, compile_planner
@@ -150,15 +150,20 @@ def run(
     rows = []
     for player in players:
         entry: dict = {}
+        record["players"][player] = entry
+        # The record is rewritten after every section, so a run cut short keeps what it measured.
         if latency_balls:
             entry["latency"] = latency(player, latency_balls, config)
+            write_record("plan", record, out)
         if batches:
             entry["throughput"] = throughput(player, batches, config, repeats)
+            write_record("plan", record, out)
         if success_balls:
             entry["success"] = success(player, success_balls, config)
+            write_record("plan", record, out)
             if topspin:
                 entry["success_topspin"] = success(player, success_balls, config, spin=TOPSPIN)
-        record["players"][player] = entry
+                write_record("plan", record, out)
         lat = entry.get("latency", {})
         for tp in entry.get("throughput", [{}]):
             rows.append(
