@@ -96,3 +96,26 @@ def test_other_config_in_same_folder_is_refused(tmp_path):
     other = parse_sweep({**TINY, "sweep": {"name": "tiny", "trials": 4, "chunk": 2}})
     with pytest.raises(SweepError, match="different sweep"):
         run_sweep(other, tmp_path, progress=False, plots=False)
+
+
+def test_opposite_posture_and_vhp_planes_and_rates():
+    """posture = "opposite" follows the gun ([K18] Fig. 9a); "vhp@Y" players are accepted; the re-planning
+    rate is a per-trial condition, not a separate compiled program."""
+    import numpy as np
+
+    from ttjax.sim import INIT_POSTURES
+    from ttjax.sim.sweep import _conditions_for
+
+    data = {
+        "sweep": {"name": "opp", "trials": 2, "chunk": 8},
+        "axes": {"player": ["vhp@-0.6"], "gun": ["left", "right"], "posture": ["opposite"], "replan_rate": [0.0, 50.0]},
+    }
+    cfg = parse_sweep(data)
+    assert len(plan_chunks(cfg)) == 1  # 4 conditions x 2 trials in one chunk: rates do not split chunks
+    for cond in cfg.conditions:
+        c = _conditions_for(cfg, cond, np.float64)
+        expected = INIT_POSTURES["right" if cond["gun"] == "left" else "left"]
+        np.testing.assert_allclose(np.asarray(c.q_init), expected)
+        assert float(c.replan_rate) == cond["replan_rate"]
+    with pytest.raises(SweepError, match=r"axes.player\[0\]"):
+        parse_sweep({**data, "axes": {**data["axes"], "player": ["vhp@0.5"]}})

@@ -33,7 +33,8 @@ Config (TOML; every key optional, unknown keys are errors naming the key)::
     model_drag_factor = [1.0]          # model C_D = factor × true C_D (mismatch)
     model_table_restitution_factor = [1.0]
     goal = [[x, y]]          # landing goal on the opponent's court (m); t_land = [0.6] s
-    posture = ["centre"]     # initial posture (SCIENCE.md §3)
+    posture = ["centre"]     # initial posture (SCIENCE.md §3): left | centre | right, or "same" / "opposite"
+                             #   to the gun's side
     seed = [0]               # ball seeds: each is a fresh set of `trials` balls
 
 Outputs in ``out``: ``chunk-NNNNN.parquet`` (one per chunk, written to a temporary name and renamed, so a
@@ -163,7 +164,7 @@ AXES: dict[str, tuple[Callable, Any]] = {
     "model_table_restitution_factor": (_num(lo=0.0, lo_open=True), 1.0),
     "goal": (_goal, None),
     "t_land": (_num(lo=0.05), 0.6),
-    "posture": (_choice(("left", "centre", "right")), "centre"),
+    "posture": (_choice(("left", "centre", "right", "same", "opposite")), "centre"),
     "seed": (lambda k, v: int(_check_number(k, v, lo=0, integer=True)), 0),
 }
 """Sweep axes: validator and default value."""
@@ -325,6 +326,15 @@ def plan_chunks(cfg: SweepConfig) -> list[dict]:
     return chunks
 
 
+_OPPOSITE = {"left": "right", "centre": "centre", "right": "left"}
+
+
+def _posture(posture: str, gun: str) -> str:
+    """The initial posture of a condition: a named one, or the gun's side ("same") or the other ("opposite",
+    as in [K18] Fig. 9a)."""
+    return {"same": gun, "opposite": _OPPOSITE[gun]}.get(posture, posture)
+
+
 def _conditions_for(cfg: SweepConfig, cond: dict, dtype):
     from ttjax.params import params_from_dict
     from ttjax.sim.config import make_conditions
@@ -354,7 +364,7 @@ def _conditions_for(cfg: SweepConfig, cond: dict, dtype):
         outlier_prob=cond["outlier_prob"],
         dropout_prob=cond["dropout_prob"],
         latency=cond["latency"],
-        posture=cond["posture"],
+        posture=_posture(cond["posture"], cond["gun"]),
         goal=goal,
         t_land=cond["t_land"],
         replan_rate=cond["replan_rate"],
