@@ -19,6 +19,10 @@ def sweep(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output folder (one config only; default: the config's sweep.out).")
     ] = None,
+    trials: Annotated[
+        int | None, typer.Option("--trials", help="Override sweep.trials (balls per condition) of every config.")
+    ] = None,
+    chunk: Annotated[int | None, typer.Option("--chunk", help="Override sweep.chunk (trials per batch).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write PNG plots after the run.")] = True,
     x64: Annotated[bool, typer.Option("--x64/--x32", help="Simulate in float64 or float32.")] = True,
     check: Annotated[bool, typer.Option("--check", help="Validate the config, print the plan and exit.")] = False,
@@ -32,7 +36,7 @@ def sweep(
         typer.echo("ttjax sweep: --out needs a single config (each config has its own sweep.out)", err=True)
         raise typer.Exit(2)
     try:
-        cfgs = [load_sweep(p) for p in paths]  # every config is validated before anything runs
+        cfgs = [load_sweep(p, trials, chunk) for p in paths]  # every config is validated before anything runs
     except SweepError as e:
         typer.echo(f"ttjax sweep: {e}", err=True)
         raise typer.Exit(2) from None

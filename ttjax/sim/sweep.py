@@ -296,8 +296,10 @@ def parse_sweep(data: dict) -> SweepConfig:
     )
 
 
-def load_sweep(path: str | Path | None = None) -> SweepConfig:
-    """Read and validate a sweep TOML (the packaged ``ttjax/data/default_sweep.toml`` when None)."""
+def load_sweep(path: str | Path | None = None, trials: int | None = None, chunk: int | None = None) -> SweepConfig:
+    """Read and validate a sweep TOML (the packaged ``ttjax/data/default_sweep.toml`` when None);
+    ``trials`` and ``chunk`` override ``sweep.trials`` and ``sweep.chunk`` (e.g. a smaller run of the same
+    design; the fingerprint changes with them)."""
     if path is None:
         path = Path(__file__).resolve().parents[1] / "data" / "default_sweep.toml"
     path = Path(path)
@@ -307,6 +309,9 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
         raise SweepError(f"{path}: cannot read ({e.strerror})") from None
     except tomllib.TOMLDecodeError as e:
         raise SweepError(f"{path}: not valid TOML: {e}") from None
+    for key, value in (("trials", trials), ("chunk", chunk)):
+        if value is not None:
+            data.setdefault("sweep", {})[key] = value
     return parse_sweep(data)
 
 
