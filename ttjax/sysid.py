@@ -308,10 +308,11 @@ def _weights(d, mask, config: FitConfig):
 
 
 def _blocks(e, jac, w, sigma, z, free, prior_std):
-    """Normal-equation blocks of one trial: A (9,9), B (9,8), C (8,8), a (9,), c (8,)."""
+    """Normal-equation blocks of one trial from residuals e (L, 3) and their Jacobian (L, 3, 9 + K) w.r.t.
+    (b₀, ḃ₀, ω, θ): A (9, 9), B (9, K), C (K, K), a (9,), c (K,)."""
     sw = jnp.sqrt(w)
     r = (sw[:, None] * e / sigma).reshape(-1)
-    jr = (sw[:, None, None] * jac[:, :3, :] / sigma).reshape(-1, 17)
+    jr = (sw[:, None, None] * jac / sigma).reshape(-1, jac.shape[-1])
     jz, jg = jr[:, :9], jr[:, 9:] * free
     pz = jnp.zeros((3, 9), e.dtype).at[:, 6:].set(jnp.eye(3, dtype=e.dtype) / prior_std)
     rp = z[6:] / prior_std
@@ -320,7 +321,8 @@ def _blocks(e, jac, w, sigma, z, free, prior_std):
 
 
 def _evaluate(z, theta, t, pos, racket, params, config: FitConfig):
-    """Model positions' residuals e (L, 3) and Jacobian (L, 6, 17) of one trial w.r.t. (b₀, ḃ₀, ω, θ)."""
+    """The direct forward model of one trial: residuals e (L, 3) of the model positions at the sample times
+    and their Jacobian (L, 3, 17) w.r.t. (b₀, ḃ₀, ω, θ), through ``ttjax.filter.trajectory_jac``."""
     build = lambda pv: (pv[:3], _with_globals(params, pv[3:]))
     xs, jac = trajectory_jac(
         z[:6],
@@ -331,22 +333,43 @@ def _evaluate(z, theta, t, pos, racket, params, config: FitConfig):
         integrator=config.integrator,
         racket=racket,
     )
-    return xs[:, :3] - pos, jac
+    return xs[:, :3] - pos, jac[:, :3]
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
-    dtype = pos.dtype
-    init = jax.vmap(lambda a, b, c: fit_initial(a, b, c, params, config.init))(
-        t[:, : config.init.n_init], pos[:, : config.init.n_init], mask[:, : config.init.n_init]
-    )
+def _initial(t, pos, mask, params, config: FitConfig):
+    """Per-trial start z₀ = (b₀, ḃ₀, ω) (n, 9) from ``ttjax.filter.fit_initial`` on the first
+    ``config.init.n_init`` samples (the first position at rest where that fails) and whether it worked (n,)."""
+    k = config.init.n_init
+    init = jax.vmap(lambda a, b, c: fit_initial(a, b, c, params, config.init))(t[:, :k], pos[:, :k], mask[:, :k])
     z0 = jnp.where(init.ok[:, None], init.z, jnp.concatenate([pos[:, 0], jnp.zeros_like(pos[:, 0]), init.z[:, 6:]], 1))
+    return z0, init.ok
+
+
+@functools.partial(jax.jit, static_argnames=("model", "config"))
+def _solve(
+    model, t, pos, mask, data, params, z0, theta0, free, config: FitConfig, weights0=None, sigma0=None, reweight=True
+):
+    """Robust Levenberg–Marquardt over all trials with the Schur complement over the per-trial blocks.
+
+    ``model(z, theta, t, pos, data, params, config) -> (e, jac)`` is the per-trial forward model (static, so
+    hashable: a module-level function or a frozen dataclass): residuals e (L, 3) of one trial's model
+    positions at its sample times ``t`` (L,) against ``pos`` (L, 3) and their Jacobian (L, 3, 9 + K) w.r.t.
+    the nuisance z = (b₀, ḃ₀, ω) at t[0] and the globals θ (K,) (``GLOBALS`` order). ``data`` is the
+    model's per-trial input (a pytree with a leading trial axis), ``params`` the base parameters; z0 (n, 9)
+    and θ0 (K,) the start, ``free`` (K,) 1 for the estimated globals. ``weights0`` (n, L) and ``sigma0`` ()
+    are the robust weights and σ of the first round where ``reweight`` (a traced bool) is False; else they
+    are computed at the start (pass arrays to both calls of a staged fit so that they share one program).
+
+    Returns (z, θ, e, w, σ, cost, history, reduced Hessian, reduced Hessian with the spins known).
+    """
+    dtype = pos.dtype
+    k_glob = theta0.shape[0]
     lo, hi = jnp.asarray(_LOWER, dtype), jnp.asarray(_UPPER, dtype)
     prior_std = config.spin_prior_std
 
     def evaluate(z, theta):
-        e, jac = jax.vmap(lambda zi, ti, pi, ri: _evaluate(zi, theta, ti, pi, ri, params, config))(z, t, pos, racket)
-        return e, jac
+        return jax.vmap(lambda zi, ti, pi, di: model(zi, theta, ti, pi, di, params, config))(z, t, pos, data)
 
     def cost_of(e, z, w, sigma):
         return jnp.sum(w * jnp.sum(e * e, axis=-1)) / sigma**2 + jnp.sum((z[:, 6:] / prior_std) ** 2)
@@ -359,7 +382,7 @@ def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
         eye9 = jnp.eye(9, dtype=dtype)
         a_d = a_mat + lam * jnp.diagonal(a_mat, axis1=1, axis2=2)[..., None] * eye9 + 1e-9 * eye9
         c_sum = jnp.sum(c_mat, 0)
-        c_d = c_sum + lam * jnp.diag(jnp.diag(c_sum)) + jnp.diag(1.0 - free) + 1e-12 * jnp.eye(8, dtype=dtype)
+        c_d = c_sum + lam * jnp.diag(jnp.diag(c_sum)) + jnp.diag(1.0 - free) + 1e-12 * jnp.eye(k_glob, dtype=dtype)
         ainv_b = jnp.linalg.solve(a_d, b_mat)
         ainv_a = jnp.linalg.solve(a_d, a_vec[..., None])[..., 0]
         schur = c_d - jnp.einsum("nij,nik->jk", b_mat, ainv_b)
@@ -369,8 +392,9 @@ def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
         return dz, dg
 
     e0 = jnp.zeros_like(pos)
-    jac0 = jnp.zeros((*pos.shape[:2], 6, 17), dtype)
-    w0, s0 = mask.astype(dtype), jnp.asarray(config.init.obs_noise, dtype)
+    jac0 = jnp.zeros((*pos.shape[:2], 3, 9 + k_glob), dtype)
+    w0 = mask.astype(dtype) if weights0 is None else jnp.where(mask, weights0, 0.0).astype(dtype)
+    s0 = jnp.asarray(config.init.obs_noise if sigma0 is None else sigma0, dtype)
     n_iter = config.outer * config.inner
 
     def body(carry, k):
@@ -388,10 +412,10 @@ def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
         )
         lam = jnp.where(better, jnp.maximum(lam * 0.3, 1e-9), lam * 10.0)
         # New robust weights at the start of each round, at the best point so far.
-        reweight = (k == 0) | ((k + 1) % config.inner == 0)
+        renew = ((k == 0) & reweight) | ((k + 1) % config.inner == 0)
         w_new, s_new = _weights(jnp.linalg.norm(e_b, axis=-1), mask, config)
-        w, sigma = jnp.where(reweight, w_new, w), jnp.where(reweight, s_new, sigma)
-        cost_b = jnp.where(reweight, cost_of(e_b, z_b, w, sigma), cost_b)
+        w, sigma = jnp.where(renew, w_new, w), jnp.where(renew, s_new, sigma)
+        cost_b = jnp.where(renew, cost_of(e_b, z_b, w, sigma), cost_b)
         dz, dg = step(blocks(e_b, jac_b, w, sigma, z_b), lam)
         z_t = z_b + dz
         th_t = jnp.clip(th_b + dg, lo, hi)
@@ -409,7 +433,7 @@ def _solve(t, pos, mask, racket, params, theta0, free, config: FitConfig):
     # The same with the spins known (only b₀, ḃ₀ eliminated): the variance inflation due to the spin block.
     ainv_bs = jnp.linalg.solve(a_mat[:, :6, :6] + 1e-9 * jnp.eye(6, dtype=dtype), b_mat[:, :6])
     schur_known = jnp.sum(c_mat, 0) - jnp.einsum("nij,nik->jk", b_mat[:, :6], ainv_bs)
-    return z, theta, e, w, sigma, cost, history, schur, schur_known, init.ok
+    return z, theta, e, w, sigma, cost, history, schur, schur_known
 
 
 def fit(
@@ -447,16 +471,19 @@ def fit(
     racket = RacketSample(jnp.asarray(rpos), jnp.asarray(rvel), jnp.asarray(rn), jnp.asarray(window))
     jparams = jax.tree.map(lambda a: jnp.asarray(a, jnp.asarray(pos).dtype), params)
     base = np.array([float(_get(params, n)) for n in NAMES])
-    z, theta, e, w, sigma, cost, history, schur, schur_known, init_ok = _solve(
-        jnp.asarray(t),
-        jnp.asarray(pos),
-        jnp.asarray(mask),
-        racket,
-        jparams,
-        jnp.asarray(base),
-        jnp.asarray(free),
-        config,
+    t, pos, mask = jnp.asarray(t), jnp.asarray(pos), jnp.asarray(mask)
+    z0, init_ok = _initial(t, pos, mask, jparams, config)
+    solved = _solve(_evaluate, t, pos, mask, racket, jparams, z0, jnp.asarray(base), jnp.asarray(free), config)
+    return _result(
+        trials, solved, init_ok, params=params, names=names, free=free, base=base, strike=strike, model=model
     )
+
+
+def _result(trials, solved, init_ok, *, params: Params, names, free, base, strike, model: str) -> FitResult:
+    """A :class:`FitResult` from the (padded) output of :func:`_solve`: standard errors from the reduced
+    Hessian scaled by the robust residual variance, identifiability flags, fitted positions, weights."""
+    z, theta, e, w, sigma, cost, history, schur, schur_known = solved
+    n_trials, length = np.shape(trials.t)
     z, e, w = (np.asarray(a)[:n_trials] for a in (z, e, w))
     theta = np.asarray(theta)
     sigma, schur, schur_known = float(sigma), np.asarray(schur), np.asarray(schur_known)

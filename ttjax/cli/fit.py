@@ -1,4 +1,6 @@
-"""`ttjax fit DATA...`: estimate ball-model parameters from recorded trials ([K18] App. A, ``ttjax.sysid``)."""
+"""`ttjax fit DATA...`: estimate ball-model parameters from recorded trials ([K18] App. A): directly through the
+filter's model (``ttjax.sysid``) or through rollouts of the simulator's own stepping (``--engine rollout``,
+``ttjax.sim.calibrate``), which calibrates ``ttjax.sim`` to the data."""
 
 from __future__ import annotations
 
@@ -31,6 +33,14 @@ _ESTIMATE = typer.Option(
     help="Comma-separated dotted names to estimate instead of the model's set, or all prefixed with '+' to add"
     " to it (e.g. +ball.gravity; g and C_L are fixed by default). Known: " + ", ".join(_SYMBOLS) + ".",
 )
+_ENGINE = typer.Option(
+    "direct",
+    "--engine",
+    help="direct: the filter's RK4 model between the samples (ttjax.sysid.fit); rollout: batched rollouts of the"
+    " simulator's 2 ms symplectic ticks with its in-step events and racket contact (ttjax.sim.calibrate), so"
+    " params.toml calibrates the simulator.",
+)
+_DT = typer.Option(0.002, "--dt", help="Rollout engine: the simulator's control tick, s.")
 _OUT = typer.Option(Path("fit-results"), "--out", help="Output folder.")
 _PLOTS = typer.Option(True, "--plots/--no-plots", help="Write PNG plots.")
 
@@ -42,11 +52,14 @@ def fit(
     config: Path | None = _CONFIG,
     params: Path | None = _PARAMS,
     estimate: str | None = _ESTIMATE,
+    engine: str = _ENGINE,
+    dt: float = _DT,
     out: Path = _OUT,
     plots: bool = _PLOTS,
 ) -> None:
     """Fit C_D, μ_t, ε_t, z_T (and κ, ε_r with racket data) to the raw observations; write params.toml,
-    fit.json and plots. g and C_L stay at the base values unless named in --estimate."""
+    fit.json and plots. g and C_L stay at the base values unless named in --estimate. With --engine rollout
+    the model is the simulator's own ball, and params.toml is the simulator calibrated to the data."""
     configure_jax(True)
     from rich.console import Console
     from rich.table import Table
@@ -65,21 +78,33 @@ def fit(
     if model not in ("flight", "bounce", "racket", "all"):
         console.print(f"[red]error:[/red] --model: unknown {model!r} (expected flight, bounce, racket or all)")
         raise typer.Exit(2)
+    if engine not in ("direct", "rollout"):
+        console.print(f"[red]error:[/red] --engine: unknown {engine!r} (expected direct or rollout)")
+        raise typer.Exit(2)
+    if not dt > 0:
+        console.print(f"[red]error:[/red] --dt: must be positive, got {dt}")
+        raise typer.Exit(2)
 
     from ttjax import sysid
 
     names = None if estimate is None else [n for n in estimate.split(",") if n.strip()]
     try:
-        if names is not None:
-            sysid._resolve(model, names)
+        resolved = sysid._resolve(model, names)
     except ValueError as e:
         console.print(f"[red]error:[/red] --{e}", highlight=False)
         raise typer.Exit(2) from None
-    with console.status(f"fitting {trials.n_trials} trials (model {model!r}; the first run compiles)"):
-        result = sysid.fit(trials, model=model, params=base, estimate=names)
+    with console.status(f"fitting {trials.n_trials} trials (model {model!r}, {engine}; the first run compiles)"):
+        if engine == "rollout":
+            from ttjax.sim.calibrate import calibrate
 
+            result = calibrate(trials, estimate=resolved, params=base, dt=dt)
+        else:
+            result = sysid.fit(trials, model=model, params=base, estimate=names)
+
+    how = f"rollouts at dt = {dt * 1e3:g} ms" if engine == "rollout" else "direct"
     table = Table(
-        title=f"ttjax fit — {trials.n_trials} trials, {result.n_obs} observations, σ = {result.sigma * 1e3:.1f} mm"
+        title=f"ttjax fit ({how}) — {trials.n_trials} trials, {result.n_obs} observations,"
+        f" σ = {result.sigma * 1e3:.1f} mm"
     )
     for c in ("parameter", "estimate", "± SE", "base", "note"):
         table.add_column(c, justify="right" if c not in ("parameter", "note") else "left")
@@ -103,6 +128,10 @@ def fit(
     out.mkdir(parents=True, exist_ok=True)
     save_params(result.params, out / "params.toml")
     record = result.to_dict()
+    record["engine"] = engine
+    record["parameter_set"] = model
+    if engine == "rollout":
+        record["dt_s"] = dt
     record["data"] = [str(p) for p in data]
     record["trial_names"] = list(trials.names)
     if plots:
