@@ -465,15 +465,16 @@ def _two_stage(prob: _Problem, config: sysid.FitConfig):
     ball that misses the racket (or meets it where the recorded one did not) leaves residuals of metres after
     the strike, whose linearisation would throw the globals off; once the incoming path fits, the model ball
     meets the racket where the recorded one did. Stage 2: every sample and every free global from there; its
-    first round keeps stage 1's robust weights before the strikes and weighs every sample after them fully (at
-    the base racket globals those residuals are centimetres, and Cauchy weights from them, a few percent, would
-    leave κ and ε_r to creep over many rounds or to settle where spin and κ trade off). Both stages run one
-    compiled program: only traced arrays differ. Returns ``ttjax.sysid._solve``'s tuple, histories joined."""
+    first round keeps stage 1's robust weights before the strikes and weighs the samples after them by their
+    own robust σ (at the base racket globals those residuals are centimetres: weights from the σ of the
+    incoming samples, a few percent, would leave κ and ε_r to creep over many rounds or to settle where spin
+    and κ trade off, while gross outliers still get none). Both stages run one compiled program: only traced
+    arrays differ. Returns ``ttjax.sysid._solve``'s tuple, histories joined."""
     dtype = prob.pos.dtype
     racket = np.array([n in sysid._RACKET for n in sysid.NAMES])
     mask1 = prob.mask & prob.before
     common = (prob.model, prob.t, prob.pos)
-    z1, th1, _, w1, s1, _, hist1, _, _ = sysid._solve(
+    z1, th1, e1, w1, s1, _, hist1, _, _ = sysid._solve(
         *common,
         mask1,
         prob.data,
@@ -486,7 +487,9 @@ def _two_stage(prob: _Problem, config: sysid.FitConfig):
         jnp.asarray(config.init.obs_noise, dtype),
         jnp.asarray(True),
     )
-    w2 = jnp.where(prob.before, w1, 1.0)
+    after = prob.mask & ~prob.before
+    w_after, _ = sysid._weights(jnp.linalg.norm(e1, axis=-1), after, config)
+    w2 = jnp.where(prob.before, w1, w_after)
     solved = sysid._solve(
         *common, prob.mask, prob.data, prob.params, z1, th1, jnp.asarray(prob.free), config, w2, s1, jnp.asarray(False)
     )
