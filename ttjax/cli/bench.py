@@ -123,3 +123,18 @@ def bench_table2(
         shifts=[float(s) for s in shifts.split(",") if s],
         k=k,
     )
+
+
+@bench_app.command("calibrate")
+def bench_calibrate(
+    out: Path = _OUT,
+    trials: int = typer.Option(64, help="Closed-loop trials recorded with hidden ball parameters."),
+    noise: float = typer.Option(0.005, help="Camera noise per coordinate, m."),
+    outliers: float = typer.Option(0.03, help="Fraction of frames displaced by 0.1-0.5 m."),
+    seed: int = typer.Option(0, help="Seed of the launches and the camera noise."),
+) -> None:
+    """Simulator calibration through rollouts vs the direct fit: recovery errors, SEs, times, model errors."""
+    configure_jax(True)
+    from ttjax.bench import calibrate
+
+    calibrate.run(out=out, n_trials=trials, noise=noise, outliers=outliers, seed=seed)
