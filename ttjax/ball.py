@@ -238,6 +238,23 @@ def court_side(pos: jax.Array, table: TableParams) -> jax.Array:
     return jnp.where(on_table(pos, table), side, 0).astype(jnp.int32)
 
 
+def legal_incoming(pred: Prediction, table: TableParams) -> jax.Array:
+    """Whether a predicted incoming ball may be struck: it bounces on the robot's court, or it is already
+    over the robot's half moving towards the robot without a further bounce (it bounced before the
+    prediction started — the case of every re-plan after the bounce). A ball seen over the robot's half
+    that goes long without bouncing is also accepted; the rules, not the planner, judge that one."""
+    bounces_here = pred.bounced & (court_side(pred.table.pos, table) == 1)
+    p0, v0 = pred.pos[..., 0, :], pred.vel[..., 0, :]
+    past_bounce = ~pred.bounced & (p0[..., 1] > table.y_net) & (v0[..., 1] > 0)
+    return bounces_here | past_bounce
+
+
+def strike_after(pred: Prediction) -> jax.Array:
+    """Time from which a predicted ball may be struck: its bounce, or 0 when the prediction holds no bounce
+    (``pred.table`` also records a crossing of the table-top plane off the table, which is not one)."""
+    return jnp.where(pred.bounced, pred.table.time, jnp.zeros_like(pred.table.time))
+
+
 # Events inside a step ----------------------------------------------------------------------------------
 
 

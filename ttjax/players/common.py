@@ -162,13 +162,14 @@ class Window(NamedTuple):
 def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
     """Hitting times after a legal bounce on the robot's court with the ball within reach.
 
-    Valid when the ball bounces on the robot's court (court side +1) and some later sample lies within
+    Valid when the ball may be struck (``ball.legal_incoming``: it bounces on the robot's court, or already
+    did) and some later sample lies within
     ``REACH`` of the shoulder above the table-top plane. The initial guess is the time the ball crosses the
     plane y = y_racket(q0) (the current racket's y, as a virtual hitting plane), or the middle of the window.
     """
     t = pred.t
-    bounce_ok = pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
-    after = t > pred.table.time + margin
+    bounce_ok = ballmod.legal_incoming(pred, params.table)
+    after = t > ballmod.strike_after(pred) + margin
     dist = jnp.linalg.norm(pred.pos - SHOULDER.astype(pred.pos.dtype), axis=-1)
     above = pred.pos[..., 2] > params.table.z + params.ball.ball_radius
     ok = after & (dist < REACH) & above  # samples after a floor contact rest on the floor: not above

@@ -113,8 +113,8 @@ def plane_crossing(pred: ballmod.Prediction, y_vhp: jax.Array | float, params: P
     """
     t, pos, vel = pred.t, pred.pos, pred.vel
     y = pos[:, 1]
-    bounce_ok = pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
-    after = t[:-1] >= pred.table.time
+    bounce_ok = ballmod.legal_incoming(pred, params.table)
+    after = t[:-1] >= ballmod.strike_after(pred)
     resting = pred.floor.occurred & (t[1:] > pred.floor.time)
     crosses = (y[:-1] < y_vhp) & (y[1:] >= y_vhp) & after & ~resting
     k = jnp.argmax(crosses)

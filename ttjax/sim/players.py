@@ -90,10 +90,10 @@ def plane_player(
     """Virtual hitting plane player ([M11] §IV; [K18] §6.1) from ttjax's building blocks; see module doc."""
     pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2)
     y = pred.pos[:, 1]
-    after_bounce = pred.t > pred.table.time
+    after_bounce = pred.t > ballmod.strike_after(pred)
     cross = after_bounce[:-1] & (y[:-1] < y_plane) & (y[1:] >= y_plane)
     k = jnp.argmax(cross)
-    found = jnp.any(cross) & pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
+    found = jnp.any(cross) & ballmod.legal_incoming(pred, params.table)
     w = (y_plane - y[k]) / jnp.where(found, y[k + 1] - y[k], 1.0)
     b = pred.pos[k] + w * (pred.pos[k + 1] - pred.pos[k])
     v_in = pred.vel[k] + w * (pred.vel[k + 1] - pred.vel[k])
