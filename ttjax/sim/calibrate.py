@@ -9,7 +9,7 @@ forward model of a trial *is* the simulator's ball:
 
 * per trial, the nuisance z = (b₀, ḃ₀, ω) at the first sample and global θ ⊂ {C_D, ε_t, μ_t, ε_r, κ, z_T, g,
   C_L} (``ttjax.sysid.GLOBALS``);
-* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (:func:`ball_tick`:
+* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (``ttjax.sim.loop.ball_tick``:
   ``ttjax.ball._flight_step`` with ``step_symplectic`` and in-step events, then
   ``ttjax.sim.loop.racket_crossing`` and ``ttjax.ball.racket_contact``); the racket between its recorded
   samples is interpolated to the ticks (cubic Hermite of the joint angles with their speeds, then the forward
@@ -46,7 +46,7 @@ from ttjax import ball as ballmod
 from ttjax import sysid
 from ttjax.filter import pad_batch
 from ttjax.params import Params
-from ttjax.sim.loop import Racket, _empty_flight, racket_crossing
+from ttjax.sim.loop import Racket, _empty_flight, ball_tick
 
 __all__ = [
     "DEFAULT_ESTIMATE",
@@ -54,7 +54,6 @@ __all__ = [
     "RacketTrack",
     "RolloutData",
     "RolloutModel",
-    "ball_tick",
     "calibrate",
     "calibration_conditions",
     "observe",
@@ -246,32 +245,6 @@ def racket_track(trials, params: Params, dt: float, n_ticks: int, source: str = 
 # The simulator's ball, tick by tick ----------------------------------------------------------------------
 
 
-def ball_tick(flight, hit, t, spin, r0, r1, racket_ok, params: Params, dt: float):
-    """One control tick of the simulator's ball, as in ``ttjax.sim.loop.step``: symplectic Euler of (9) with
-    the table rebound (10–13), net and floor inside the step (``ttjax.ball._flight_step``), then the racket
-    contact (14–16) where the ball reaches the face moving from ``r0`` to ``r1`` (``racket_crossing``, the
-    contact set (42)), once per trial (``hit``), the rest of the tick flown after it.
-
-    Args: flight (``ttjax.ball._Flight``), hit () bool, t () s, spin (3,) rad/s; r0, r1 the racket at the
-    tick's ends (``pos``, ``normal``, ``vel`` (3,) each); racket_ok () bool; params; dt, s.
-    Returns: (flight, hit, contact, bounced) after the tick.
-    """
-    fl1 = ballmod._flight_step(flight, t, spin, params, dt, ballmod.step_symplectic, True)
-    ball = params.ball
-    touch, frac, side, _, b_c, n_c, v_c = racket_crossing(
-        flight.pos, fl1.pos, flight.vel, fl1.vel, r0, r1, ball.ball_radius, ball.racket_radius
-    )
-    contact = touch & ~hit & flight.active & racket_ok
-    v_r = r0.vel + frac * (r1.vel - r0.vel)
-    v_out = ballmod.racket_contact(v_c, spin, v_r, side * n_c, ball)
-    b_after, v_after = ballmod.step_symplectic(b_c, v_out, spin, (1.0 - frac) * dt, ball)
-    cleared = _empty_flight(b_after, v_after)
-    new = jax.tree_util.tree_map(lambda a, b: jnp.where(contact, a, b), cleared, fl1)
-    new = new._replace(bounces=fl1.bounces)
-    kink = (fl1.bounces != flight.bounces) | (flight.active & ~fl1.active)
-    return new, hit | contact, contact, kink
-
-
 def rollout_ball(pos0, vel0, spin, params: Params, track: RacketTrack, dt: float, n_ticks: int):
     """The simulator's ball of one trial over ``n_ticks`` ticks from (b₀, ḃ₀) with spin ω.
 
@@ -284,8 +257,8 @@ def rollout_ball(pos0, vel0, spin, params: Params, track: RacketTrack, dt: float
         r0 = Racket(track.pos[k], track.normal[k], track.vel[k])
         r1 = Racket(track.pos[k + 1], track.normal[k + 1], track.vel[k + 1])
         ok = track.valid[k] & track.valid[k + 1]
-        flight, hit, contact, kink = ball_tick(flight, hit, k * dt, spin, r0, r1, ok, params, dt)
-        return (flight, hit), (flight.pos, flight.vel, kink | contact, contact)
+        tick = ball_tick(flight, hit, k * dt, spin, r0, r1, ok, params, dt)
+        return (tick.flight, hit | tick.contact), (tick.flight.pos, tick.flight.vel, tick.kink, tick.contact)
 
     init = (_empty_flight(pos0, vel0), jnp.zeros((), bool))
     _, (ps, vs, kink, contact) = jax.lax.scan(body, init, jnp.arange(n_ticks))

@@ -59,6 +59,8 @@ __all__ = [
     "simulate",
     "make_simulator",
     "control_torque",
+    "ball_tick",
+    "BallTick",
 ]
 
 
@@ -348,6 +350,43 @@ def racket_crossing(b0, b1, v0, v1, r0: Racket, r1: Racket, radius_ball, radius_
     return crosses & (lateral <= radius_racket), tau, side, lateral, b, n, v0 + tau * (v1 - v0)
 
 
+class BallTick(NamedTuple):
+    """One tick of the simulator's ball: the flight after it, whether the racket struck it, whether the
+    tick holds an event (bounce, landing or contact: a kink of the path), the position the ball would have
+    reached without the contact, and the impact (meaningful where ``contact``)."""
+
+    flight: Any  # ttjax.ball._Flight
+    contact: jax.Array
+    kink: jax.Array
+    before_contact: jax.Array
+    impact: Hit
+
+
+def ball_tick(flight, hit, t, spin, r0: Racket, r1: Racket, racket_ok, params: Params, dt: float) -> BallTick:
+    """One control tick of the ball: symplectic Euler of (9) with the table rebound (10–13), net and floor
+    inside the step (``ttjax.ball._flight_step``), then the racket contact (14–16) where the ball reaches the
+    face moving from ``r0`` to ``r1`` (``racket_crossing``, the contact set (42)) — once per trial (``hit``)
+    and only where ``racket_ok`` — with the rest of the tick flown after it.
+
+    Shared by the closed loop (``step``) and the rollout calibration (``ttjax.sim.calibrate``).
+    """
+    ball = params.ball
+    fl1 = ballmod._flight_step(flight, t, spin, params, dt, ballmod.step_symplectic, True)
+    touch, frac, side, lateral, b_c, n_c, v_c = racket_crossing(
+        flight.pos, fl1.pos, flight.vel, fl1.vel, r0, r1, ball.ball_radius, ball.racket_radius
+    )
+    contact = touch & ~hit & flight.active & racket_ok
+    v_r = r0.vel + frac * (r1.vel - r0.vel)
+    n_eff = side * n_c
+    v_out = ballmod.racket_contact(v_c, spin, v_r, n_eff, ball)
+    b_after, v_after = ballmod.step_symplectic(b_c, v_out, spin, (1.0 - frac) * dt, ball)
+    cleared = _empty_flight(b_after, v_after)
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(contact, a, b), cleared, fl1)
+    new = new._replace(bounces=fl1.bounces)
+    kink = (fl1.bounces != flight.bounces) | (flight.active & ~fl1.active) | contact
+    return BallTick(new, contact, kink, fl1.pos, Hit(t + frac * dt, lateral, b_c, v_c, v_out, v_r, n_eff))
+
+
 def _fly_estimate(pos, vel, spin, cond: Conditions, dt):
     """Propagate the estimate by dt with the model physics (bounce included)."""
     f = ballmod._flight_step(_empty_flight(pos, vel), 0.0, spin, cond.model, dt, ballmod.step_symplectic, True)
@@ -487,24 +526,9 @@ def step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv) -> State:
     q1, qd1, tau, data = _arm_step(state, cond, cfg, env)
     racket1 = _racket(q1, qd1, sim)
 
-    fl0 = state.flight
-    fl1 = ballmod._flight_step(fl0, t, state.spin, sim, dt, ballmod.step_symplectic, True)
-    touch, frac, side, lateral, b_c, n_c, v_c = racket_crossing(
-        fl0.pos, fl1.pos, fl0.vel, fl1.vel, state.racket, racket1, sim.ball.ball_radius, sim.ball.racket_radius
-    )
-    contact = touch & ~state.hit & fl0.active
-    v_r = state.racket.vel + frac * (racket1.vel - state.racket.vel)
-    n_eff = side * n_c
-    v_out = ballmod.racket_contact(v_c, state.spin, v_r, n_eff, sim.ball)
-    b_after, v_after = ballmod.step_symplectic(b_c, v_out, state.spin, (1.0 - frac) * dt, sim.ball)
-    cleared = _empty_flight(b_after, v_after)
-    flight = jax.tree_util.tree_map(lambda a, b: jnp.where(contact, a, b), cleared, fl1)
-    flight = flight._replace(bounces=fl1.bounces)
-    impact = jax.tree_util.tree_map(
-        lambda new, old: jnp.where(contact, new, old),
-        Hit(t + frac * dt, lateral, b_c, v_c, v_out, v_r, n_eff),
-        state.impact,
-    )
+    tick = ball_tick(state.flight, state.hit, t, state.spin, state.racket, racket1, True, sim, dt)
+    flight, contact = tick.flight, tick.contact
+    impact = jax.tree_util.tree_map(lambda new, old: jnp.where(contact, new, old), tick.impact, state.impact)
     hit = state.hit | contact
 
     est = _estimator(state, flight.pos, flight.vel, cond, cfg)
@@ -513,7 +537,7 @@ def step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv) -> State:
     q_lo, q_hi = jnp.asarray(wam.q_min, q1.dtype), jnp.asarray(wam.q_max, q1.dtype)
     tau_max = jnp.asarray(wam.torque_max, tau.dtype)
     violation = jnp.any((q1 < q_lo) | (q1 > q_hi) | (jnp.abs(qd1) > jnp.asarray(wam.qd_max, q1.dtype)))
-    dist = jnp.linalg.norm(fl1.pos - racket1.pos)
+    dist = jnp.linalg.norm(tick.before_contact - racket1.pos)
     stats = Stats(
         peak_qd=jnp.maximum(state.stats.peak_qd, jnp.abs(qd1)),
         peak_tau=jnp.maximum(state.stats.peak_tau, jnp.abs(tau)),
