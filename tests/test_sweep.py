@@ -65,6 +65,8 @@ def test_wilson_interval_contains_rate():
     lo, hi = wilson(37, 50)
     assert lo < 37 / 50 < hi and 0 < lo and hi < 1
     assert wilson(0, 10)[0] == 0.0
+    for n in (27, 30, 50):  # all returned: the upper bound is exactly 1, not 1 - 1e-16
+        assert wilson(n, n)[1] == 1.0
 
 
 def test_resume_after_kill_matches_uninterrupted(tmp_path):
