@@ -68,8 +68,8 @@ class PlannerConfig:
 
 
 _PROBLEMS = {
-    "focused": (focused.objective, focused.equalities, focused.inequalities),
-    "defensive": (defensive.objective, defensive.equalities, defensive.inequalities),
+    "focused": (focused.objective, None, focused.equalities, focused.inequalities),
+    "defensive": (defensive.objective, defensive.residuals, defensive.equalities, defensive.inequalities),
 }
 
 
@@ -186,7 +186,7 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
     """Steps 5–6 for one ball: solve the player's problem and set the status (dense limit check)."""
     _check_player(player, optimising=True)
     problem = prep.problem
-    objective, eq, ineq = _PROBLEMS[player]
+    objective, residuals, eq, ineq = _PROBLEMS[player]
     solver_config = config.solver
     if player == "defensive":
         solver_config = dataclasses.replace(solver_config, max_iterations=config.defensive_iterations)
@@ -196,6 +196,7 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
         problem,
         eq=eq,
         ineq=ineq,
+        residuals=residuals,
         bounds=common.bounds(problem),
         config=solver_config,
         multipliers=prep.multipliers,

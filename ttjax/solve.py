@@ -116,6 +116,13 @@ class SolverConfig:
       newton_multipliers: after an accepted interior Newton step, move the multipliers to those of the
         step's linearised KKT system, λ + ρ(c + J s) (stabilised SQP), without waiting for an inner solve.
         Much faster on the strike problems (curved, rank-deficient racket constraints).
+      hessian: curvature of the subproblem. "exact": ∇²(f + ½‖r‖² + wᵀc) by forward-over-reverse autodiff
+        (about n gradients per iteration). "structured": the objective's own Hessian ∇²f exactly (it is
+        cheap: the strike effort is a quadratic), the Gauss–Newton term J_rᵀJ_r of the least-squares
+        residuals, and the constraints' curvature Σ wᵢ∇²cᵢ by a symmetric rank-one secant update from the
+        change of the weighted constraint gradients between iterates (structured quasi-Newton, as in SQP
+        methods); derivatives of r and c by one forward-mode pass. Several times cheaper per iteration
+        when c involves kinematics or a flight, at the price of a few more iterations.
     """
 
     max_iterations: int = 50
@@ -134,6 +141,10 @@ class SolverConfig:
     multiplier_max: float = 1e10
     check_args: bool = True
     newton_multipliers: bool = True
+    hessian: str = "exact"
+
+
+HESSIANS = ("exact", "structured")
 
 
 # A pytree without leaves, so a config can also travel through jit as an ordinary argument.
@@ -191,7 +202,8 @@ class _Point(NamedTuple):
     df: jax.Array  # (n,)
     jh: jax.Array  # (m_eq, n)
     jg: jax.Array  # (m_in, n)
-    hess: jax.Array  # (n, n): ∇²(f + w_eqᵀc_eq + w_inᵀc_in), weights at x with the multipliers then current
+    hess: jax.Array  # (n, n): ∇²(f + ½‖r‖² + w_eqᵀc_eq + w_inᵀc_in) with the multipliers then current
+    # ("exact"), or ∇²f + J_rᵀJ_r ("structured": the constraint curvature is the state's secant matrix)
 
 
 class _State(NamedTuple):
@@ -206,6 +218,7 @@ class _State(NamedTuple):
     viol_ref: jax.Array  # violation measure at the last multiplier update
     k: jax.Array  # loop iterations; the first only evaluates x0, so Newton steps = k − 1
     stale: jax.Array  # the point's Hessian predates a multiplier update whose step was rejected
+    curv: jax.Array  # (n, n) secant estimate of Σ wᵢ∇²cᵢ ("structured"; zeros for "exact")
     done: jax.Array
     ok: jax.Array  # False: INVALID
 
@@ -232,10 +245,14 @@ def _merit(f, h, g, lam, mu, rho):
 
 
 def _evaluate(fc, x, lam, mu, rho) -> _Point:
-    """Values, Jacobians and the Hessian of f + wᵀc at x, with w the AL weights at x (one jacfwd pass)."""
+    """Values, Jacobians and the Hessian of f + ½‖r‖² + wᵀc at x, with w the AL weights at x (one jacfwd pass)."""
+
+    def total(x):
+        f, r, h, g = fc(x)
+        return f + 0.5 * _mm(r, r), h, g
 
     def grad_lagrangian(x):
-        (f, h, g), vjp = jax.vjp(fc, x)
+        (f, h, g), vjp = jax.vjp(total, x)
         w_h, w_g = jax.lax.stop_gradient(_weights(h, g, lam, mu, rho))
         (grad,) = vjp((jnp.ones_like(f), w_h, w_g))
         out = (grad, f, h, g)
@@ -245,16 +262,66 @@ def _evaluate(fc, x, lam, mu, rho) -> _Point:
     return _Point(x=x, f=f, h=h, g=g, df=df, jh=jh, jg=jg, hess=0.5 * (hess + hess.T))
 
 
+def _evaluate_structured(fobj, fres, x) -> _Point:
+    """f with its exact gradient and Hessian; r, c_eq, c_in with their Jacobians by one forward-mode pass.
+
+    The stored curvature is ∇²f + J_rᵀJ_r (Gauss–Newton for ½‖r‖²); the constraints' curvature is the
+    solver state's secant matrix.
+    """
+    (f, df), hess_f = _value_grad_hessian(fobj, x)
+    (r, h, g), (jr, jh, jg) = _values_and_jacobians(fres, x)
+    return _Point(
+        x=x,
+        f=f + 0.5 * _mm(r, r),
+        h=h,
+        g=g,
+        df=df + _mm(jr.T, r),
+        jh=jh,
+        jg=jg,
+        hess=0.5 * (hess_f + hess_f.T) + _mm(jr.T, jr),
+    )
+
+
+def _value_grad_hessian(fobj, x):
+    def grad_aux(x):
+        f, grad = jax.value_and_grad(fobj)(x)
+        return grad, (f, grad)
+
+    hess, (f, grad) = jax.jacfwd(grad_aux, has_aux=True)(x)
+    return (f, grad), hess
+
+
+def _values_and_jacobians(fres, x):
+    def with_aux(x):
+        out = fres(x)
+        return out, out
+
+    jac, out = jax.jacfwd(with_aux, has_aux=True)(x)
+    return out, jac
+
+
+def _secant_update(curv, s, y, skip: float = 1e-8):
+    """Symmetric rank-one update of B ≈ Σ wᵢ∇²cᵢ so that B s = y, skipped when ill-defined (|vᵀs| small)."""
+    v = y - _mm(curv, s)
+    vs = _mm(v, s)
+    ok = jnp.abs(vs) > skip * jnp.sqrt(_mm(s, s) * _mm(v, v)) + jnp.finfo(s.dtype).tiny
+    upd = jnp.outer(v, v) / jnp.where(ok, vs, 1.0)
+    new = curv + jnp.where(ok, upd, 0.0)
+    return jnp.where(jnp.all(jnp.isfinite(new)), new, curv)
+
+
 def _point_finite(p: _Point) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.all(jnp.isfinite(leaf)) for leaf in p]))
 
 
-def _model(p: _Point, lam, mu, rho):
-    """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p)."""
+def _model(p: _Point, lam, mu, rho, curv=None):
+    """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p, plus ``curv``)."""
     w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
     grad = p.df + _mm(p.jh.T, w_h) + _mm(p.jg.T, w_g)
     active = (mu + rho * p.g > 0.0).astype(p.x.dtype)
     hess = p.hess + rho * (_mm(p.jh.T, p.jh) + _mm((p.jg * active[:, None]).T, p.jg))
+    if curv is not None:
+        hess = hess + curv
     return grad, hess
 
 
@@ -314,7 +381,7 @@ def _trust_region_step(hess, grad, radius, free, iterations: int = 8):
     return jnp.where(free, p, 0.0)
 
 
-def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
+def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State:
     """One iteration: maybe update the multipliers, take one projected trust-region Newton step, test KKT.
 
     The very first iteration (k = 0) only evaluates the starting point (stored in ``state.point.x``), so
@@ -343,7 +410,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     inner = jnp.where(update, 0, state.inner)
 
     # Projected trust-region Newton step on L_A with the (possibly new) multipliers.
-    grad, hess = _model(p, lam, mu, rho)
+    grad, hess = _model(p, lam, mu, rho, state.curv)
     stat_new, _, _ = _kkt(p, grad, lam, mu, rho, lower, upper)
     stat_ref = jnp.where(update, stat_new, state.stat_ref)
     # Projected Newton: variables at a bound are held if the gradient pushes them out. Variables that the
@@ -390,7 +457,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     s_norm = jnp.sqrt(_mm(s, s))
     predicted = model_decrease(s)
 
-    trial = _evaluate(fc, x_trial, lam, mu, rho)
+    trial = evaluate(x_trial, lam, mu, rho)
     trial_ok = _point_finite(trial)
     merit = _merit(p.f, p.h, p.g, lam, mu, rho)
     merit_trial = jnp.where(trial_ok, _merit(trial.f, trial.h, trial.g, lam, mu, rho), jnp.inf)
@@ -418,7 +485,14 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
     lam = jnp.where(newton_step, lam_lin, lam)
     mu = jnp.where(newton_step, mu_lin, mu)
 
-    grad, _ = _model(point, lam, mu, rho)
+    curv = state.curv
+    if config.hessian == "structured":
+        # Secant pair of the constraints' curvature: the change of Σ wᵢ∇cᵢ along the accepted step, with
+        # the weights w at the new point.
+        w_h, w_g = _weights(trial.h, trial.g, lam, mu, rho)
+        y = _mm((trial.jh - p.jh).T, w_h) + _mm((trial.jg - p.jg).T, w_g)
+        curv = jnp.where(accept & ~refresh & (s_norm > 0.0), _secant_update(curv, s, y), curv)
+    grad, _ = _model(point, lam, mu, rho, curv)
     stat, viol_kkt, compl = _kkt(point, grad, lam, mu, rho, lower, upper)
     converged = (stat <= config.grad_tol) & (viol_kkt <= config.feasibility_tol) & (compl <= config.feasibility_tol)
     bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
@@ -434,6 +508,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
         viol_ref=viol_ref,
         k=state.k + 1,
         stale=update & ~accept,
+        curv=curv,
         done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,
     )
@@ -442,7 +517,7 @@ def _step(state: _State, fc, lower, upper, config: SolverConfig) -> _State:
 # Public API --------------------------------------------------------------------------------------------
 
 
-@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "config"))
+@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "residuals", "config"))
 def solve(
     objective: Objective,
     x0: ArrayLike,
@@ -450,12 +525,14 @@ def solve(
     *,
     eq: Constraint | None = None,
     ineq: Constraint | None = None,
+    residuals: Constraint | None = None,
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
     multipliers: Multipliers | None = None,
     valid: ArrayLike = True,
 ) -> Solution:
-    """Minimise objective(x, args) subject to eq(x, args) = 0, ineq(x, args) ≤ 0 and bounds on x.
+    """Minimise objective(x, args) + ½‖residuals(x, args)‖² subject to eq(x, args) = 0, ineq(x, args) ≤ 0
+    and bounds on x.
 
     One problem per call; ``jax.vmap`` it over a batch (x0, args, bounds, multipliers, valid may all be
     batched). The callables are static: pass the same function objects across calls to reuse the
@@ -467,6 +544,9 @@ def solve(
       args: any pytree of data passed to the callables (e.g. the ball's strike problem).
       eq: c_eq(x, args) → (m_eq,), or None.
       ineq: c_in(x, args) → (m_in,), ≤ 0 when satisfied, or None.
+      residuals: r(x, args) → (m_r,), least-squares terms added to the objective as ½‖r‖², or None. With
+        ``config.hessian="structured"`` they get Gauss–Newton curvature: put the expensive, nearly
+        zero-residual penalty terms here and keep ``objective`` cheap to differentiate twice.
       bounds: (lower, upper), each (n,) (±inf allowed), or None.
       config: ``SolverConfig``.
       multipliers: ``Multipliers`` of a previous solve of a similar problem (warm start), or None.
@@ -483,15 +563,29 @@ def solve(
         raise ValueError(f"x0: expected a vector of shape (n,), got shape {x0.shape}; vmap solve for batches")
     dtype, n = x0.dtype, x0.shape[0]
 
-    def fc(x):
+    if config.hessian not in HESSIANS:
+        raise ValueError(f"config.hessian: expected one of {', '.join(HESSIANS)}, got {config.hessian!r}")
+
+    def fobj(x):
         f = jnp.asarray(objective(x, args), dtype)
         if f.shape != ():
             raise ValueError(f"objective: must return a scalar, got shape {f.shape}")
-        h = jnp.zeros(0, dtype) if eq is None else jnp.atleast_1d(jnp.asarray(eq(x, args), dtype))
-        g = jnp.zeros(0, dtype) if ineq is None else jnp.atleast_1d(jnp.asarray(ineq(x, args), dtype))
-        if h.ndim != 1 or g.ndim != 1:
-            raise ValueError(f"eq/ineq: must return vectors, got shapes {h.shape} and {g.shape}")
-        return f, h, g
+        return f
+
+    def fres(x):
+        vec = lambda fn: jnp.zeros(0, dtype) if fn is None else jnp.atleast_1d(jnp.asarray(fn(x, args), dtype))
+        r, h, g = vec(residuals), vec(eq), vec(ineq)
+        if r.ndim != 1 or h.ndim != 1 or g.ndim != 1:
+            raise ValueError(f"residuals/eq/ineq: must return vectors, got shapes {r.shape}, {h.shape}, {g.shape}")
+        return r, h, g
+
+    def fc(x):
+        return (fobj(x), *fres(x))
+
+    if config.hessian == "exact":
+        evaluate = partial(_evaluate, fc)
+    else:
+        evaluate = lambda x, lam, mu, rho: _evaluate_structured(fobj, fres, x)
 
     if bounds is None:
         lower, upper = jnp.full(n, -jnp.inf, dtype), jnp.full(n, jnp.inf, dtype)
@@ -500,7 +594,7 @@ def solve(
         upper = jnp.broadcast_to(jnp.asarray(bounds[1], dtype), (n,))
 
     shapes = jax.eval_shape(fc, x0)
-    m_eq, m_in = shapes[1].shape[0], shapes[2].shape[0]
+    m_eq, m_in = shapes[2].shape[0], shapes[3].shape[0]
     if multipliers is None:
         lam, mu, rho = jnp.zeros(m_eq, dtype), jnp.zeros(m_in, dtype), jnp.asarray(config.penalty, dtype)
         mult_ok = jnp.asarray(True)
@@ -542,17 +636,18 @@ def solve(
         viol_ref=jnp.asarray(jnp.inf, dtype),
         k=jnp.asarray(0, jnp.int32),
         stale=jnp.asarray(False),
+        curv=jnp.zeros((n, n), dtype),
         done=~ok,
         ok=ok,
     )
     state = lax.while_loop(
         lambda s: ~s.done & (s.k <= config.max_iterations),
-        lambda s: _step(s, fc, lower, upper, config),
+        lambda s: _step(s, evaluate, lower, upper, config),
         state,
     )
     ok = state.ok
     p = state.point
-    grad, _ = _model(p, state.lam, state.mu, state.rho)
+    grad, _ = _model(p, state.lam, state.mu, state.rho, state.curv)
     stat, viol, compl = _kkt(p, grad, state.lam, state.mu, state.rho, lower, upper)
     converged = (stat <= config.grad_tol) & (viol <= config.feasibility_tol) & (compl <= config.feasibility_tol)
     w_h, w_g = _weights(p.h, p.g, state.lam, state.mu, state.rho)

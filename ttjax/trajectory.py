@@ -313,11 +313,18 @@ def extrema(c: Cubic) -> Extrema:
     qd_all = jnp.concatenate([jnp.stack([c.a1, _horner(vel, T)]), _critical_values(vel, T)])
     qdd_start, qdd_end = 2.0 * c.a2, 6.0 * c.a3 * T + 2.0 * c.a2
     return Extrema(
-        q_min=jnp.min(q_all, axis=0),
-        q_max=jnp.max(q_all, axis=0),
-        qd_max=jnp.max(jnp.abs(qd_all), axis=0),
-        qdd_max=jnp.maximum(jnp.abs(qdd_start), jnp.abs(qdd_end)),
+        q_min=_pick(q_all, jnp.argmin(q_all, axis=0)),
+        q_max=_pick(q_all, jnp.argmax(q_all, axis=0)),
+        qd_max=jnp.abs(_pick(qd_all, jnp.argmax(jnp.abs(qd_all), axis=0))),
+        qdd_max=jnp.where(jnp.abs(qdd_end) > jnp.abs(qdd_start), jnp.abs(qdd_end), jnp.abs(qdd_start)),
     )
+
+
+def _pick(values: jax.Array, index: jax.Array) -> jax.Array:
+    """values[index] along the candidates' axis 0. Derivatives flow through the chosen candidate only:
+    ``jnp.max``'s rule spreads them over the candidates equal to the maximum and divides by their count,
+    which is 0/0 under ``jit`` when a fused recomputation rounds the candidates differently."""
+    return jnp.take_along_axis(values, index[None], axis=0)[0]
 
 
 def limit_margins(c: Cubic, wam: WAMParams) -> LimitTerms:

@@ -9,6 +9,9 @@ racket state through the contact model (16) and its return flight, and only has 
 
 minimise ∫₀ᵀ q̈ᵀRq̈ dt + ∫ return + α_hit φ_hit + α_land φ_land     (55, 50)
 
+(the penalties written as least-squares residuals, ½‖r‖², so that the solver can give them Gauss–Newton
+curvature)
+
 with φ the squared distances to the hitting and landing sets (α = 10), subject to the sets as constraints
 and the joint limits (57–58; here over the return as well, so that every accepted plan can be executed).
 The return flight is ``ball.return_flight`` (events by Newton on the flight time): smooth in (q_f, q̇_f, T).
@@ -22,7 +25,7 @@ import jax.numpy as jnp
 from ttjax import ball as ballmod
 from ttjax.players.common import StrikeProblem, effort, hit_state, limit_constraints
 
-__all__ = ["objective", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
+__all__ = ["objective", "residuals", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
 
 ALPHA_HIT = 10.0
 ALPHA_LAND = 10.0
@@ -30,6 +33,10 @@ LANDING_MARGIN = 0.2
 """Distance kept from the court's edges and the net line, m."""
 NET_MARGIN = 0.05
 """Clearance kept above the net's top, m."""
+TASK_SCALE = 0.2
+"""Scale of the landing and net constraints (m → solver units). The landing point moves ≈ 5 m per radian
+of racket normal, so unscaled these constraints' gradients are ≈ 5× the racket's and every change of their
+activity changes the augmented Lagrangian's curvature by ρ‖∇c‖²: the trust region collapses at each switch."""
 
 
 def _contact(x: jax.Array, p: StrikeProblem):
@@ -56,14 +63,22 @@ def _hit_residual(x: jax.Array, p: StrikeProblem) -> jax.Array:
 
 
 def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The effort part of (55); the penalties α φ are ½‖``residuals``‖²."""
+    return effort(x, p)
+
+
+def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """(50)'s penalties as least-squares terms: ½‖r‖² = α_hit φ_hit + α_land φ_land, (5,).
+
+    φ_hit is the squared distance to the hitting set's centre, φ_land the squared distance of the landing
+    point to the whole court: the margin lives in the constraints only, so φ_land is zero (and smooth) where
+    the solutions lie, on the margin's boundary.
+    """
     rf = _return(x, p)
-    # φ_land: squared distance to the whole court. The margin lives in the constraints only, so φ_land is
-    # zero (and smooth) where the solutions lie, on the margin's boundary.
     lo, hi = _landing_box(p, x.dtype, margin=0.0)
     land = rf.landing.pos[:2]
-    phi_land = jnp.sum(jnp.maximum(lo - land, 0.0) ** 2 + jnp.maximum(land - hi, 0.0) ** 2)
-    phi_hit = jnp.sum(_hit_residual(x, p) ** 2)
-    return effort(x, p) + ALPHA_HIT * phi_hit + ALPHA_LAND * phi_land
+    outside = jnp.maximum(lo - land, 0.0) + jnp.maximum(land - hi, 0.0)  # one side at most is non-zero
+    return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(x, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
 
 
 def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
@@ -93,4 +108,4 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
             ),
         ]
     )
-    return jnp.concatenate([task, limit_constraints(x, p, include_return=True)])
+    return jnp.concatenate([TASK_SCALE * task, limit_constraints(x, p, include_return=True)])
