@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
 
 from ttjax.params import WAMParams
 
@@ -34,6 +35,8 @@ __all__ = [
     "racket_state",
     "racket_jacobian",
     "normal_jacobian",
+    "velocity_jacobian",
+    "racket_hit_state",
 ]
 
 Array = jax.Array
@@ -172,6 +175,58 @@ def racket_jacobian(q: Array, wam: WAMParams | None = None) -> Array:
 def normal_jacobian(q: Array, wam: WAMParams | None = None) -> Array:
     """Jacobian ∂n/∂q of the racket normal, (..., 3, 7), 1/rad, for ``q`` (..., 7) in rad."""
     return _jacobians(q, wam)[3]
+
+
+def velocity_jacobian(q: Array, qd: Array, wam: WAMParams | None = None) -> Array:
+    """∂(J(q) q̇)/∂q of the racket centre's velocity, (..., 3, 7), m/(s·rad), in closed form.
+
+    With J_i = z_i × (p − o_i), turning joint j moves p by J_j and rotates every distal axis and lever
+    rigidly about z_j, so ∂J_i/∂q_j = z_i × J_j for i < j and z_j × J_i for i ≥ j. Summed with q̇:
+    ∂v/∂q_j = (Σ_{i<j} q̇_i z_i) × J_j + z_j × (Σ_{i≥j} q̇_i J_i).
+    """
+    q, qd = _as_joints(q), _as_joints(qd, "qd")
+    positions, rotations = link_frames(q, wam)
+    pos = positions[..., -1, :]
+    axes, origins = rotations[..., 1:8, :, 2], positions[..., 1:8, :]
+    jac = jnp.cross(axes, pos[..., None, :] - origins)  # (..., 7, 3): J_i as rows
+    w = qd[..., :, None] * axes
+    before = jnp.cumsum(w, axis=-2) - w  # Σ_{i<j} q̇_i z_i
+    wj = qd[..., :, None] * jac
+    after = jnp.flip(jnp.cumsum(jnp.flip(wj, axis=-2), axis=-2), axis=-2)  # Σ_{i≥j} q̇_i J_i
+    return jnp.swapaxes(jnp.cross(before, jac) + jnp.cross(axes, after), -1, -2)
+
+
+@jax.custom_jvp
+def racket_hit_state(q: Array, qd: Array, wam: WAMParams) -> tuple[Array, Array, Array]:
+    """Racket centre, normal and centre velocity J(q) q̇ for one arm state (q, q̇ of shape (7,)).
+
+    The same numbers as ``racket_state``, with a forward-mode rule from the analytic Jacobians
+    (``racket_jacobian``, ``normal_jacobian``, ``velocity_jacobian``): a Jacobian of the three with respect
+    to (q, q̇) costs one evaluation of them and a few 3 × 7 products instead of one pass per direction through
+    the kinematic chain. The rule is itself differentiable, so second derivatives are exact too.
+    """
+    pos, rot, jac_pos, _ = _jacobians(q, wam)
+    return pos, racket_normal(rot), jac_pos @ qd
+
+
+def _racket_hit_state_jvp(primals, tangents):
+    q, qd, wam = primals
+    dq, dqd, dwam = tangents
+    pos, rot, jac_pos, jac_normal = _jacobians(q, wam)
+    out = (pos, racket_normal(rot), jac_pos @ qd)
+    zero = lambda t: isinstance(t, SymbolicZero)
+    dq = jnp.zeros_like(q) if zero(dq) else dq
+    dqd = jnp.zeros_like(qd) if zero(dqd) else dqd
+    d_out = (jac_pos @ dq, jac_normal @ dq, jac_pos @ dqd + velocity_jacobian(q, qd, wam) @ dq)
+    if not all(zero(t) for t in jax.tree_util.tree_leaves(dwam, is_leaf=zero)):
+        # Link constants moved (rare: identification of the arm): differentiate the chain itself.
+        dwam = jax.tree_util.tree_map(lambda t, w: jnp.zeros_like(w) if zero(t) else t, dwam, wam, is_leaf=zero)
+        _, d_wam = jax.jvp(lambda w: racket_hit_state.fun(q, qd, w), (wam,), (dwam,))
+        d_out = tuple(a + b for a, b in zip(d_out, d_wam, strict=True))
+    return out, d_out
+
+
+racket_hit_state.defjvp(_racket_hit_state_jvp, symbolic_zeros=True)
 
 
 def racket_state(q: Array, qd: Array, wam: WAMParams | None = None) -> RacketState:

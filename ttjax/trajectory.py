@@ -18,10 +18,12 @@ apply directly.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
 from jax.typing import ArrayLike
 
 from ttjax.params import WAMParams
@@ -40,6 +42,7 @@ __all__ = [
     "extrema",
     "limit_margins",
     "limit_violations",
+    "strike_limit_terms",
     "quintic",
     "evaluate_quintic",
     "quintic_chain",
@@ -356,6 +359,76 @@ def limit_violations(c: Cubic, wam: WAMParams) -> LimitTerms:
     ``max(0, limit_margins(c, wam))`` leaf by leaf; see ``limit_margins`` for shapes and units.
     """
     return LimitTerms(*(jnp.maximum(m, 0.0) for m in limit_margins(c, wam)))
+
+
+class _Limits(NamedTuple):
+    """The limit fields of ``WAMParams`` that ``limit_margins`` reads, as arrays."""
+
+    q_min: jax.Array
+    q_max: jax.Array
+    qd_max: jax.Array
+    qdd_max: jax.Array
+
+
+def _strike_limit_terms(joint, scalar, include_return: bool) -> jax.Array:
+    q0, qd0, qf, qdf, q_rest, q_min, q_max, qd_max, qdd_max = joint
+    T, T_rest = scalar
+    limits = _Limits(q_min, q_max, qd_max, qdd_max)
+
+    def terms(c):
+        m = limit_margins(c, limits)
+        return [m.q_lower, m.q_upper, m.qd / qd_max, m.qdd / qdd_max]
+
+    strike, ret = strike_and_return(q0, qd0, qf, qdf, T, q_rest, T_rest)
+    return jnp.stack(terms(strike) + (terms(ret) if include_return else []))
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _separable_limit_terms(joint, scalar, include_return):
+    return _strike_limit_terms(joint, scalar, include_return)
+
+
+def _separable_limit_terms_jvp(include_return, primals, tangents):
+    """Joint by joint, the terms depend on that joint's entries and the two durations only, so a tangent
+    of any direction is Σ_k ∂/∂a_k ⊙ da_k over the per-joint inputs plus the durations' terms: one
+    directional derivative per input (all joints at once), shared by every direction of a Jacobian."""
+    joint, scalar = primals
+    d_joint, d_scalar = tangents
+    f = lambda j, s: _strike_limit_terms(j, s, include_return)
+    out = f(joint, scalar)
+    zero = lambda t: isinstance(t, SymbolicZero)
+    d_out = jnp.zeros_like(out)
+    for group, (args, d_args) in enumerate(((joint, d_joint), (scalar, d_scalar))):
+        for k, d in enumerate(d_args):
+            if zero(d):
+                continue
+            unit = [jnp.zeros_like(a) for a in args]
+            unit[k] = jnp.ones_like(args[k])
+            tj = (tuple(unit), tuple(jnp.zeros_like(a) for a in scalar)) if group == 0 else (
+                tuple(jnp.zeros_like(a) for a in joint), tuple(unit))
+            _, partial_k = jax.jvp(f, (joint, scalar), tj)
+            d_out = d_out + partial_k * d  # (K, n) ⊙ (n,) per joint, or ⊙ () for a duration
+    return out, d_out
+
+
+_separable_limit_terms.defjvp(_separable_limit_terms_jvp, symbolic_zeros=True)
+
+
+def strike_limit_terms(
+    q0, qd0, qf, qdf, T, q_rest, T_rest, wam: WAMParams, include_return: bool = True
+) -> jax.Array:
+    """Limit terms of the strike (and the return) as fractions of the limits, (4 or 8, n), ≤ 0 when met.
+
+    Rows: q_min − min q, max q − q_max (rad), (max |q̇| − q̇_max)/q̇_max, (max |q̈| − q̈_max)/q̈_max for the
+    strike (7–8) and then the return (36–37) — [K18] (34–35, 38–40). Unbatched: joint vectors (n,),
+    durations (). Derivatives use the joint-by-joint separability of the extrema (``_separable_limit_terms``),
+    so a 15-direction Jacobian costs about as much as a few evaluations.
+    """
+    dtype = jnp.result_type(qf, float)
+    vec = lambda a: jnp.asarray(a, dtype)
+    joint = (vec(q0), vec(qd0), vec(qf), vec(qdf), vec(q_rest), vec(wam.q_min), vec(wam.q_max), vec(wam.qd_max),
+             vec(wam.qdd_max))
+    return _separable_limit_terms(joint, (vec(T), vec(T_rest)), include_return)
 
 
 # Quintic stages ([M11] eqs. 7–9) ----------------------------------------------------------------------

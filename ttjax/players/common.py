@@ -106,17 +106,11 @@ def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = Tru
     [K18] (34–35, 38–40; 57–58 for the Defensive Player). Speed and acceleration terms are divided by
     their limits so every entry is a fraction of its limit (rad for positions); ``LIMIT_MARGIN`` is kept.
     """
-    wam = p.params.wam
-    dtype = x.dtype
-    qd_max, qdd_max = jnp.asarray(wam.qd_max, dtype), jnp.asarray(wam.qdd_max, dtype)
-
-    def terms(c):
-        m = trajectory.limit_margins(c, wam)
-        return [m.q_lower, m.q_upper, m.qd / qd_max, m.qdd / qdd_max]
-
-    strike, ret = segments(x, p)
-    parts = terms(strike) + (terms(ret) if include_return else [])
-    return jnp.concatenate(parts) + LIMIT_MARGIN
+    q_f, qd_f, T = split(x)
+    terms = trajectory.strike_limit_terms(
+        p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest, p.params.wam, include_return=include_return
+    )
+    return terms.reshape(-1) + LIMIT_MARGIN
 
 
 def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
@@ -142,9 +136,8 @@ def hit_state(x: jax.Array, p: StrikeProblem) -> HitState:
     """The racket (kinematics of q_f, q̇_f) and the ball (interpolated on the path) at T."""
     q_f, qd_f, T = split(x)
     tab = p.table
-    pos, rot = kinematics.racket_pose(q_f, p.params.wam)
-    normal = p.face * kinematics.racket_normal(rot)
-    vel = kinematics.racket_jacobian(q_f, p.params.wam) @ qd_f
+    pos, normal, vel = kinematics.racket_hit_state(q_f, qd_f, p.params.wam)
+    normal = p.face * normal
     b = targets.interpolate(tab.ball_pos, T, tab.dt)
     bv = targets.interpolate(tab.ball_vel, T, tab.dt)
     return HitState(pos, normal, vel, b, bv)
