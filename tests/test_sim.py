@@ -52,7 +52,9 @@ def frozen_run():
 def test_frozen_arm_flight_equals_predict(frozen_run):
     conds, result, trace = frozen_run
     assert not bool(result.hit[0]) and float(result.min_distance[0]) > 0.2
-    pred = ballmod.predict(result.init_pos[0], result.init_vel[0], conds[0].spin, Params(), dt=0.002, horizon=DURATION)
+    pred = ballmod.predict(
+        result.init_pos[0], result.init_vel[0], conds[0].spin, Params(), dt=0.002, horizon=DURATION, integrator="rk4"
+    )
     assert bool(pred.bounced)
     np.testing.assert_allclose(trace.ball_pos[:, 0], pred.pos[1:], rtol=0, atol=1e-12)
     np.testing.assert_allclose(trace.ball_vel[:, 0], pred.vel[1:], rtol=0, atol=1e-12)

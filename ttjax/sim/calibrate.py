@@ -44,9 +44,9 @@ import numpy as np
 
 from ttjax import ball as ballmod
 from ttjax import sysid
+from ttjax.contact import Racket, ball_tick, empty_flight
 from ttjax.filter import pad_batch
 from ttjax.params import Params
-from ttjax.sim.loop import Racket, _empty_flight, ball_tick
 
 __all__ = [
     "DEFAULT_ESTIMATE",
@@ -260,7 +260,7 @@ def rollout_ball(pos0, vel0, spin, params: Params, track: RacketTrack, dt: float
         tick = ball_tick(flight, hit, k * dt, spin, r0, r1, ok, params, dt)
         return (tick.flight, hit | tick.contact), (tick.flight.pos, tick.flight.vel, tick.kink, tick.contact)
 
-    init = (_empty_flight(pos0, vel0), jnp.zeros((), bool))
+    init = (empty_flight(pos0, vel0), jnp.zeros((), bool))
     _, (ps, vs, kink, contact) = jax.lax.scan(body, init, jnp.arange(n_ticks))
     return jnp.concatenate([pos0[None], ps]), jnp.concatenate([vel0[None], vs]), kink, contact
 

@@ -39,13 +39,22 @@ import jax.numpy as jnp
 
 from ttjax import ball as ballmod
 from ttjax import filter as filtermod
-from ttjax import kinematics
+from ttjax.contact import (
+    Hit,
+    Racket,
+    ball_tick,
+    classify,
+    empty_flight,
+    fly_on,
+    free_tick,
+    incoming_valid,
+    racket_of,
+)
 from ttjax.filter import FilterState
 from ttjax.params import Params
-from ttjax.plan_types import Plan, PlanStatus
+from ttjax.plan_types import Plan
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
-from ttjax.sim.outcome import classify
 from ttjax.sim.players import get_player, hold_player
 
 __all__ = [
@@ -59,8 +68,6 @@ __all__ = [
     "simulate",
     "make_simulator",
     "control_torque",
-    "ball_tick",
-    "BallTick",
 ]
 
 
@@ -96,24 +103,6 @@ def make_env(cfg: SimConfig) -> SimEnv:
     m.opt.timestep = cfg.dt
     idx = scene.scene_indices(m)
     return SimEnv(mjx.put_model(m), idx.arm_qpos, idx.arm_qvel, idx.actuators)
-
-
-class Racket(NamedTuple):
-    pos: jax.Array
-    normal: jax.Array
-    vel: jax.Array
-
-
-class Hit(NamedTuple):
-    """The racket impact: time (s), lateral racket–ball offset (m), ball velocity in / out, racket state."""
-
-    time: jax.Array
-    offset: jax.Array
-    pos: jax.Array
-    vel_in: jax.Array
-    vel_out: jax.Array
-    racket_vel: jax.Array
-    racket_normal: jax.Array
 
 
 class Stats(NamedTuple):
@@ -206,21 +195,8 @@ class TrialResult(NamedTuple):
     init_vel: jax.Array
 
 
-def _empty_flight(pos, vel):
-    empty = ballmod._empty_event(pos)
-    return ballmod._Flight(pos, vel, jnp.ones((), bool), empty, empty, empty, jnp.zeros((), jnp.int32))
-
-
 def _racket(q, qd, params: Params) -> Racket:
-    rs = kinematics.racket_state(q, qd, params.wam)
-    return Racket(rs.pos, rs.normal, rs.vel)
-
-
-def incoming_valid(pos, vel, spin, params: Params, horizon: float) -> jax.Array:
-    """Whether a ball, left alone, bounces first on the robot's court without meeting the net."""
-    pred = ballmod.predict(pos, vel, spin, params, dt=0.002, horizon=horizon)
-    legal = pred.bounced & (ballmod.court_side(pred.table.pos, params.table) == 1)
-    return legal & ~(pred.net_hit & (pred.net.time <= pred.table.time))
+    return racket_of(q, qd, params.wam)
 
 
 def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> State:
@@ -242,7 +218,7 @@ def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> Stat
     return State(
         tick=jnp.zeros((), jnp.int32),
         key=k_run,
-        flight=_empty_flight(pos, vel),
+        flight=empty_flight(pos, vel),
         spin=spin,
         valid=incoming_valid(pos, vel, spin, cond.sim, cfg.duration),
         hit=jnp.zeros((), bool),
@@ -328,68 +304,9 @@ def _arm_step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv):
     return data.qpos[env.arm_qpos], data.qvel[env.arm_qvel], tau, data
 
 
-def racket_crossing(b0, b1, v0, v1, r0: Racket, r1: Racket, radius_ball, radius_racket):
-    """Ball reaching the racket face during a tick: (contact, τ ∈ [0, 1], side ±1, lateral offset).
-
-    The signed distance f = nᵀ(b − r) is interpolated linearly between the tick's ends; the ball touches the
-    face from its side s = sign f₀ where s·f − r_B changes sign, and the contact set (42) then requires
-    ‖P⊥(b − r)‖ ≤ r_R at that instant.
-    """
-    f0 = jnp.dot(r0.normal, b0 - r0.pos)
-    f1 = jnp.dot(r1.normal, b1 - r1.pos)
-    side = jnp.where(f0 >= 0, 1.0, -1.0)
-    g0, g1 = side * f0 - radius_ball, side * f1 - radius_ball
-    crosses = (g0 > 0) & (g1 <= 0)
-    tau = jnp.clip(g0 / jnp.where(crosses, g0 - g1, 1.0), 0.0, 1.0)
-    b = b0 + tau * (b1 - b0)
-    r = r0.pos + tau * (r1.pos - r0.pos)
-    n = r0.normal + tau * (r1.normal - r0.normal)
-    n = n / jnp.linalg.norm(n)
-    d = b - r
-    lateral = jnp.linalg.norm(d - jnp.dot(d, n) * n)
-    return crosses & (lateral <= radius_racket), tau, side, lateral, b, n, v0 + tau * (v1 - v0)
-
-
-class BallTick(NamedTuple):
-    """One tick of the simulator's ball: the flight after it, whether the racket struck it, whether the
-    tick holds an event (bounce, landing or contact: a kink of the path), the position the ball would have
-    reached without the contact, and the impact (meaningful where ``contact``)."""
-
-    flight: Any  # ttjax.ball._Flight
-    contact: jax.Array
-    kink: jax.Array
-    before_contact: jax.Array
-    impact: Hit
-
-
-def ball_tick(flight, hit, t, spin, r0: Racket, r1: Racket, racket_ok, params: Params, dt: float) -> BallTick:
-    """One control tick of the ball: symplectic Euler of (9) with the table rebound (10–13), net and floor
-    inside the step (``ttjax.ball._flight_step``), then the racket contact (14–16) where the ball reaches the
-    face moving from ``r0`` to ``r1`` (``racket_crossing``, the contact set (42)) — once per trial (``hit``)
-    and only where ``racket_ok`` — with the rest of the tick flown after it.
-
-    Shared by the closed loop (``step``) and the rollout calibration (``ttjax.sim.calibrate``).
-    """
-    ball = params.ball
-    fl1 = ballmod._flight_step(flight, t, spin, params, dt, ballmod.step_symplectic, True)
-    touch, frac, side, lateral, b_c, n_c, v_c = racket_crossing(
-        flight.pos, fl1.pos, flight.vel, fl1.vel, r0, r1, ball.ball_radius, ball.racket_radius
-    )
-    contact = touch & ~hit & flight.active & racket_ok
-    v_r = r0.vel + frac * (r1.vel - r0.vel)
-    n_eff = side * n_c
-    v_out = ballmod.racket_contact(v_c, spin, v_r, n_eff, ball)
-    b_after, v_after = ballmod.step_symplectic(b_c, v_out, spin, (1.0 - frac) * dt, ball)
-    cleared = _empty_flight(b_after, v_after)
-    new = jax.tree_util.tree_map(lambda a, b: jnp.where(contact, a, b), cleared, fl1)
-    new = new._replace(bounces=fl1.bounces)
-    kink = (fl1.bounces != flight.bounces) | (flight.active & ~fl1.active) | contact
-    return BallTick(new, contact, kink, fl1.pos, Hit(t + frac * dt, lateral, b_c, v_c, v_out, v_r, n_eff))
-
-
 def _fly_estimate(pos, vel, spin, cond: Conditions, dt):
     """Propagate the estimate by dt with the model physics (bounce included)."""
-    f = ballmod._flight_step(_empty_flight(pos, vel), 0.0, spin, cond.model, dt, ballmod.step_symplectic, True)
+    f = free_tick(empty_flight(pos, vel), 0.0, spin, cond.model, dt)
     return f.pos, f.vel
 
 
@@ -426,7 +343,7 @@ def _estimator(state: State, b1, v1, cond: Conditions, cfg: SimConfig):
         return dict(est_pos=est_pos, est_vel=est_vel, obs_new=deliver, obs_pos=m_pos, obs_t=t_m, **fields)
     age = tick1 * cfg.dt - t_m
     for _ in range(4):
-        m_pos, m_vel = ballmod.step_symplectic(m_pos, m_vel, cond.model_spin, age / 4, cond.model.ball)
+        m_pos, m_vel = ballmod.step_rk4(m_pos, m_vel, cond.model_spin, age / 4, cond.model.ball)
     far = jnp.linalg.norm(m_pos - est_pos) > cond.gate
     # After TRUE_RESET_GAP without an accepted frame the estimate itself is suspect (e.g. it started on an
     # outlier): the next frame is accepted whatever its distance.
@@ -595,7 +512,9 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
         )
         cand = cand._replace(multipliers=None)
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
-        accept = want & (cand.status == PlanStatus.CONVERGED) & (cand.T > cfg.min_hit_time) & finite
+        # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
+        # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.
+        accept = want & cand.ok & (cand.T > cfg.min_hit_time) & finite
         plan = _select(accept, cand, states.plan._replace(multipliers=None))
         return states._replace(
             plan=plan,
@@ -675,6 +594,10 @@ def rollout(
         return states, trace
 
     states, trace = jax.lax.scan(body, states, None, length=n_ticks)
+    # A return still in the air when the trial's time is up is flown on until it lands (ball only).
+    t_end = n_ticks * cfg.dt
+    finish = jax.vmap(lambda fl, hit, spin, c: fly_on(fl, hit, t_end, spin, c.sim, cfg.dt))
+    states = states._replace(flight=finish(states.flight, states.hit, states.spin, conds))
     return states, jax.vmap(result)(states, conds), trace
 
 
