@@ -1,6 +1,6 @@
 """`ttjax bench calibrate`: calibrating the simulator through rollouts vs the direct fit ([K18] App. A).
 
-Closed-loop trials are recorded from ``ttjax.sim`` (kinematic arm, "plane" player, 2 ms symplectic ticks)
+Closed-loop trials are recorded from ``ttjax.sim`` (kinematic arm, "plane" player, 2 ms RK4 ticks)
 with hidden ball parameters different from the defaults of ``ttjax.params``, seen by a 60 Hz camera with
 noise and outliers (``ttjax.sim.calibrate.record_trials``). The same trials are fitted
 

@@ -37,7 +37,7 @@ _ENGINE = typer.Option(
     "direct",
     "--engine",
     help="direct: the filter's RK4 model between the samples (ttjax.sysid.fit); rollout: batched rollouts of the"
-    " simulator's 2 ms symplectic ticks with its in-step events and racket contact (ttjax.sim.calibrate), so"
+    " simulator's 2 ms RK4 ticks with its in-step events and racket contact (ttjax.sim.calibrate), so"
     " params.toml calibrates the simulator.",
 )
 _DT = typer.Option(0.002, "--dt", help="Rollout engine: the simulator's control tick, s.")

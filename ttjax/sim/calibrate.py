@@ -1,17 +1,16 @@
 """Calibrate the simulator's ball model to recorded trials by fitting batched rollouts ([K18] App. A).
 
 ``ttjax.sysid.fit`` estimates the ball parameters through the filter's transition model (RK4 over each
-sample interval). The closed loop (``ttjax.sim``) flies its ball differently: symplectic Euler of (9) at the
-2 ms control tick ([K18] eq. 1) with the table, net and floor events inside the tick, and the racket contact
+sample interval). The closed loop (``ttjax.sim``) flies its ball differently: RK4 of (9) over each 2 ms
+control tick with the table, net and floor events inside the tick, and the racket contact
 (14–16) where the ball's signed distance to the moving racket face crosses r_B during a tick, tested against
 the contact set (42). Parameters fitted through one discretisation carry its error into the other. Here the
 forward model of a trial *is* the simulator's ball:
 
 * per trial, the nuisance z = (b₀, ḃ₀, ω) at the first sample and global θ ⊂ {C_D, ε_t, μ_t, ε_r, κ, z_T, g,
   C_L} (``ttjax.sysid.GLOBALS``);
-* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (``ttjax.sim.loop.ball_tick``:
-  ``ttjax.ball._flight_step`` with ``step_symplectic`` and in-step events, then
-  ``ttjax.sim.loop.racket_crossing`` and ``ttjax.ball.racket_contact``); the racket between its recorded
+* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (``ttjax.contact.ball_tick``:
+  RK4 with the in-step events, then ``ttjax.contact.racket_crossing`` and ``ttjax.ball.racket_contact``); the racket between its recorded
   samples is interpolated to the ticks (cubic Hermite of the joint angles with their speeds, then the forward
   kinematics, or of the racket centre with its velocity and a normalised linear blend of the normal);
 * each observation is compared at its recorded time, interpolated inside its tick (cubic Hermite of the

@@ -12,18 +12,24 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    once; the rate is a per-trial condition, so trials of several rates share one compiled program):
    after N observations, while the estimated ball is still in front of the racket and the current strike
    has not reached its hitting time, the player plans from the arm's *desired* state now and the current
-   estimate (already propagated to now, which subtracts the elapsed time). An update replaces the current
-   trajectory only if its status is CONVERGED, it hits later than ``min_hit_time`` and the ball is in front
-   of the racket ([K18] §6 acceptance checks). Accepted updates after the first are counted.
+   estimate (already propagated to now, which subtracts the elapsed time); the plan's time origin is that
+   tick. An update replaces the current trajectory only if it is usable (``Plan.ok``: constraints and
+   limits met, as ``ttjax.plan`` reports it), it hits later than ``min_hit_time`` and the ball is in front
+   of the racket ([K18] §6 acceptance checks); a player that plans once is asked again only after an
+   unusable plan. Accepted updates after the first are counted.
 2. the arm: computed-torque control τ = M(q)(q̈_d + K_p e + K_d ė) + bias (``mjx.inverse``) clipped at the
    WAM's torque limits, then ``mjx.step``; or perfect tracking (``kinematic``).
-3. the ball: symplectic Euler of (9) with table, net and floor events inside the step (the event machinery
-   of ``ttjax.ball.predict``), then the racket contact (14–16) if the ball reaches the racket face during
-   the tick: the contact set (42) is tested at the crossing time of the ball's signed distance to the
-   racket plane, interpolated between ticks, so fast balls cannot tunnel through the racket.
+3. the ball: ``ttjax.contact.ball_tick``, RK4 of (9) with table, net and floor events inside the tick (the
+   event machinery of ``ttjax.ball.predict``), then the racket contact (14–16) if the ball reaches the
+   racket face during the tick: the contact set (42) is tested at the crossing time of the ball's signed
+   distance to the racket plane, interpolated between ticks, so fast balls cannot tunnel through the
+   racket. ``ttjax.verify`` executes plans with the same function, so both meet the same ball.
 4. the cameras and the estimator: the "true" estimator, or the EKF of ``ttjax.filter`` whose frame-rate
    updates and initial fits run at the batch level behind scalar ``lax.cond``s (``ekf_observe``,
    ``ekf_start``), like the planner.
+
+After the last tick a return still in the air is flown on until it lands (``ttjax.contact.fly_on``), so a
+late, high return is judged by where it lands, not cut off by ``duration``.
 
 MuJoCo's own ball contacts stay off: its soft contacts give too little restitution at 2 ms. The MJX ball
 body is not synchronised with the simulated ball (nothing in MJX touches it).
