@@ -182,3 +182,77 @@ def test_ekf_config_rejected_when_impossible():
         sim.SimConfig(estimator="ekf", ekf_process_noise=-1.0).validate()
     with pytest.raises(ValueError, match="n_obs_start"):
         sim.SimConfig(estimator="ekf", n_obs_start=2).validate()
+
+
+# The closed loop executes what the planner plans (#17) ---------------------------------------------------
+
+AGREE_PLAYERS = ("focused", "defensive", "vhp@-0.6")
+
+
+def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float = 50.0):
+    """Closed loop (kinematic arm, "true" estimator, plan once) on n centre-gun balls from the centre
+    posture, then the planner alone with ``ttjax.verify`` from the loop's planning instants.
+
+    Returns (loop result, first-ask plan, its verification, accepted-instant verification, first-ask time).
+    """
+    from ttjax.sim.players import get_player
+    from ttjax.verify import verify_plan
+
+    cfg = sim.SimConfig(player=player, check_rate=check_rate)
+    assert cfg.kinematic and cfg.estimator == "true"
+    conds = sim.batch_conditions([sim.make_conditions(gun="centre", posture="centre", replan_rate=0.0)] * n)
+    res, trace = sim.make_simulator(cfg, record=True)(sim.trial_keys(seed, n), conds)
+    period = int(round(1.0 / (cfg.check_rate * cfg.dt)))
+    k_ask = -(-int(np.ceil(cfg.n_obs_start / cfg.camera_rate / cfg.dt - 1e-9)) // period) * period
+    player_fn = jax.vmap(get_player(player))
+    rows = np.arange(n)
+
+    def plan_and_verify(ticks):
+        # trace[i] holds the ball after tick i, i.e. at time (i + 1) dt
+        pos, vel = trace.ball_pos[ticks - 1, rows], trace.ball_vel[ticks - 1, rows]
+        q0 = conds.q_init
+        pl = player_fn(q0, jnp.zeros_like(q0), pos, vel, conds.model_spin, conds.goal, conds.t_land, q0, conds.model)
+        return pl, verify_plan(pl, pos, vel, conds.spin, jax.tree.map(lambda a: a[0], conds.sim))
+
+    plan0, ver0 = plan_and_verify(np.full(n, k_ask))
+    accepted = np.isfinite(np.asarray(res.first_plan_time))
+    k_acc = np.where(accepted, np.round(np.nan_to_num(np.asarray(res.first_plan_time)) / cfg.dt), k_ask)
+    _, ver_acc = plan_and_verify(k_acc.astype(int))
+    return res, plan0, ver0, ver_acc, k_ask * cfg.dt
+
+
+@pytest.fixture(scope="module", params=AGREE_PLAYERS)
+def loop_vs_planner(request):
+    """One compiled closed loop per player on three balls of seed 7 (for the defensive player a
+    MAX_ITERATIONS, an INFEASIBLE and a CONVERGED first plan; for the VHP two feasible and one not). The
+    player is re-asked at 10 Hz after an unusable plan (50 Hz by default) to keep the suite fast."""
+    return request.param, _loop_against_planner(request.param, 3, check_rate=10.0)
+
+
+def _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask):
+    outcome = np.asarray(res.outcome)
+    accepted = np.isfinite(np.asarray(res.first_plan_time))
+    ok0 = np.asarray(plan0.ok)
+    # a usable first plan is executed at once (a plan once player is re-asked only after an unusable one)
+    np.testing.assert_allclose(np.asarray(res.first_plan_time)[ok0], t_ask, atol=1e-12)
+    assert not np.any(np.asarray(res.first_plan_time)[~ok0] <= t_ask + 1e-12)
+    # the planner alone, executed from the loop's planning instant, has the loop's outcome, ball by ball
+    np.testing.assert_array_equal(outcome[accepted], np.asarray(ver_acc.outcome)[accepted])
+    hit = accepted & np.asarray(res.hit)
+    loop_hit = np.asarray(res.hit_time)[hit] - np.asarray(res.first_plan_time)[hit]
+    np.testing.assert_allclose(loop_hit, np.asarray(ver_acc.hit_time)[hit], atol=1e-6)
+    np.testing.assert_array_equal(outcome[ok0], np.asarray(ver0.outcome)[ok0])
+    # a ball for which the player never gave a usable plan is missed, never struck by a stale plan
+    assert np.all(outcome[~accepted] == Outcome.MISSED)
+
+
+def test_closed_loop_outcomes_agree_with_plan_and_verify(loop_vs_planner):
+    player, (res, plan0, ver0, ver_acc, t_ask) = loop_vs_planner
+    assert np.all(np.asarray(res.valid))
+    _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("player", AGREE_PLAYERS)
+def test_closed_loop_outcomes_agree_with_plan_and_verify_300(player):
+    _assert_loop_agrees_with_planner(*_loop_against_planner(player, 300))
