@@ -1,8 +1,10 @@
 """The ``Plan`` pytree returned by every player, and the per-ball status codes.
 
 A plan is the cubic strike from (q₀, q̇₀) to the hitting state (q_f, q̇_f) in T, followed by the cubic
-return to the rest posture in T_rest ([K18] eqs. 7–8, 36–37). Every batched plan carries a status per ball
-so that one failed ball of ten thousand is visible without NaNs poisoning the batch.
+return to the rest posture in T_rest ([K18] eqs. 7–8, 36–37). A plan may also hold q₀ for ``t_start``
+before its strike begins ([M11] §III-A's awaiting stage; the VHP player uses it), so the strike cubic then
+spans [t_start, T]. Every batched plan carries a status per ball so that one failed ball of ten thousand is
+visible without NaNs poisoning the batch.
 """
 
 from __future__ import annotations
@@ -46,6 +48,20 @@ class Plan(NamedTuple):
       eq_violation, ineq_violation: max |c_eq| and max(0, c_in) at the solution (...).
       iterations: solver iterations used (...), int32.
       multipliers: Lagrange multiplier state of the solver, for warm starts (pytree).
+      t_start: hold before the strike (...), s, or None (the strike starts at once; FP and DP plans).
+
+    The movement is: hold (q₀, 0, 0) on [0, t_start), the strike cubic from (q₀, q̇₀) to (q_f, q̇_f) over
+    [t_start, T] ([K18] 7–8), the return over [T, T + T_rest] (36–37), then rest. A hold requires q̇₀ = 0.
+
+    Why a hold and not [M11]'s four quintic stages (7–9): [M11] waits (awaiting stage) and then swings in a
+    short preparation and an ≈ 80 ms hitting stage. Executing the whole time to the hit (≈ 1 s for a gun
+    ball) as one cubic to a fast hitting state needs a long backswing that crosses the joint limits; a hold
+    followed by a shorter cubic is [M11]'s awaiting stage followed by its preparation and hitting stages
+    merged into one cubic. It keeps what the rest of ttjax relies on — one cubic per strike with closed-form
+    extrema (38–40) and cost (29), the same return, T still measured from the plan's start — and is one
+    scalar field, so plans of every player stay fixed-shape pytrees under vmap/jit. With t_start None or 0
+    ``evaluate`` gives the plain strike and return bit for bit. ``players.vhp.four_stage`` still builds the
+    quintic chain of [M11] for comparison; it is not executed.
     """
 
     q0: jax.Array
@@ -62,6 +78,7 @@ class Plan(NamedTuple):
     ineq_violation: jax.Array
     iterations: jax.Array
     multipliers: object = None
+    t_start: jax.Array | None = None
 
     @property
     def ok(self) -> jax.Array:
@@ -69,15 +86,25 @@ class Plan(NamedTuple):
         constraints are met but whose optimality was not certified within the budget)."""
         return (self.status == PlanStatus.CONVERGED) | (self.status == PlanStatus.MAX_ITERATIONS)
 
+    def with_start(self) -> Plan:
+        """This plan with an explicit ``t_start`` (zeros where it was None), e.g. to store plans of a player
+        that holds and of one that does not in one pytree structure; evaluates identically."""
+        if self.t_start is not None:
+            return self
+        return self._replace(t_start=jnp.zeros_like(self.T))
+
     def segments(self) -> tuple[trajectory.Cubic, trajectory.Cubic]:
-        """The strike and return cubics."""
-        return trajectory.strike_and_return(self.q0, self.qd0, self.q_f, self.qd_f, self.T, self.q_rest, self.T_rest)
+        """The strike cubic (its own time from t_start, duration T − t_start) and the return cubic."""
+        T = self.T if self.t_start is None else self.T - self.t_start
+        return trajectory.strike_and_return(self.q0, self.qd0, self.q_f, self.qd_f, T, self.q_rest, self.T_rest)
 
     def evaluate(self, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """Joint position, velocity and acceleration at times t (s since the strike began), strike then return.
+        """Joint position, velocity and acceleration at times t (s since the plan began): hold, strike, return.
 
         For a batched plan, t broadcasts against the batch shape (e.g. t of shape (K, 1) for K samples of a
         batch of shape (B,) gives (K, B, 7)).
         """
         strike, ret = self.segments()
-        return trajectory.evaluate_strike_and_return(strike, ret, jnp.asarray(t))
+        if self.t_start is None:
+            return trajectory.evaluate_strike_and_return(strike, ret, jnp.asarray(t))
+        return trajectory.evaluate_held_strike_and_return(strike, ret, self.t_start, jnp.asarray(t))

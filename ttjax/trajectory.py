@@ -38,6 +38,10 @@ __all__ = [
     "evaluate",
     "strike_and_return",
     "evaluate_strike_and_return",
+    "evaluate_held_strike_and_return",
+    "StrikeStart",
+    "STRIKE_DURATIONS",
+    "strike_start",
     "cost",
     "extrema",
     "limit_margins",
@@ -168,6 +172,30 @@ def evaluate_strike_and_return(strike: Cubic, ret: Cubic, t: ArrayLike) -> tuple
     qd = jnp.where(in_strike, s[1], jnp.where(after, 0.0, r[1]))
     qdd = jnp.where(in_strike, s[2], jnp.where(after, 0.0, r[2]))
     return q, qd, qdd
+
+
+def evaluate_held_strike_and_return(
+    strike: Cubic, ret: Cubic, t_start: ArrayLike, t: ArrayLike
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The arm holding its start posture until ``t_start``, then the strike (of duration strike.T) and return.
+
+    For 0 ≤ t < t_start the state is (q₀, 0, 0) with q₀ = strike.a0 — a hold, which is continuous with the
+    strike only when the strike starts at rest (q̇₀ = 0); the players that plan a hold ensure that. From
+    t_start on this is ``evaluate_strike_and_return`` at t − t_start. With t_start = 0 the values are those of
+    ``evaluate_strike_and_return`` bit for bit (t − 0 = t, and no sample is held).
+
+    Args:
+      strike, ret: from ``strike_and_return``, same batch shape (...); strike.T is the strike's own duration.
+      t_start: hold time before the strike begins, s, shape (...) (≥ 0).
+      t: time since the start of the hold, s; broadcasts as in ``evaluate``.
+
+    Returns:
+      (q, qd, qdd), each of shape broadcast(t.shape, batch) + (n,).
+    """
+    t = jnp.asarray(t)
+    q, qd, qdd = evaluate_strike_and_return(strike, ret, t - t_start)
+    hold = ((t >= 0.0) & (t < t_start))[..., None]
+    return jnp.where(hold, strike.a0, q), jnp.where(hold, 0.0, qd), jnp.where(hold, 0.0, qdd)
 
 
 def cost(c: Cubic, R: ArrayLike | None = None) -> jax.Array:
@@ -429,6 +457,90 @@ def strike_limit_terms(
     joint = (vec(q0), vec(qd0), vec(qf), vec(qdf), vec(q_rest), vec(wam.q_min), vec(wam.q_max), vec(wam.qd_max),
              vec(wam.qdd_max))
     return _separable_limit_terms(joint, (vec(T), vec(T_rest)), include_return)
+
+
+# Held strike: when to start the cubic ([M11] §III-A's awaiting stage) -----------------------------------
+
+
+STRIKE_DURATIONS = (0.9, 0.8, 0.7, 0.6, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2, 0.15)
+"""Default candidate strike durations after a hold, s (``strike_start``). Down to 0.15 s: a shorter cubic
+from rest to a hitting speed of a few rad/s exceeds the WAM's accelerations."""
+
+
+class StrikeStart(NamedTuple):
+    """A strike cubic started after a hold, as chosen by ``strike_start`` (batch shape ``...``).
+
+    Attributes:
+      t_start: hold before the strike, s (0: the strike starts at once).
+      strike: the cubic from (q₀, q̇₀) to (q_f, q̇_f) over T − t_start.
+      limits_ok: the strike's closed-form extrema (38–40) within the limits, up to ``tol``.
+      excess: largest limit excess of the strike, rad for positions and relative to the limit for speeds
+        and accelerations (≤ ``tol`` where ``limits_ok``).
+      cost: the strike's acceleration cost (29).
+    """
+
+    t_start: jax.Array
+    strike: Cubic
+    limits_ok: jax.Array
+    excess: jax.Array
+    cost: jax.Array
+
+
+def strike_start(
+    q0: ArrayLike,
+    qd0: ArrayLike,
+    qf: ArrayLike,
+    qdf: ArrayLike,
+    T: ArrayLike,
+    wam: WAMParams,
+    durations: tuple[float, ...],
+    R: ArrayLike | None = None,
+    tol: float = 1e-3,
+) -> StrikeStart:
+    """The latest-needed start of a cubic strike that must hit at T: hold q₀, then strike over τ ≤ T.
+
+    A cubic from rest over the whole time to the hit (often ≈ 1 s) to a fast hitting state swings far back
+    first (a2 < 0 once q̇_f τ > 3 (q_f − q₀)) and may cross the joint limits; a shorter strike, started
+    after [M11]'s awaiting stage, swings back less but accelerates harder. The candidates are τ = T (no
+    hold) and τ = min(d, T) for d in ``durations``; a hold (τ < T) is allowed only when the arm is at rest
+    (q̇₀ = 0), since holding q₀ while moving would jump in velocity. Among the candidates within the limits
+    the one of least acceleration cost (29) is chosen — for a strike from rest the longest one, as the cost
+    falls with τ (4 q̇_f²/τ when q_f = q₀) — else the one of least excess. Unbatched: q0, qd0, qf, qdf (n,),
+    T (); vmap for batches.
+
+    Args:
+      q0, qd0: state at the start (rad, rad/s); qf, qdf: hitting state; T: time to the hit from now, s.
+      wam: limits; durations: candidate strike durations, s; R: cost weights (n,), default ones.
+      tol: accepted limit excess (rad, or relative for speeds and accelerations).
+
+    Returns:
+      ``StrikeStart`` of the chosen candidate.
+    """
+    q0, qd0, qf, qdf = (jnp.asarray(v) for v in (q0, qd0, qf, qdf))
+    T = jnp.asarray(T, q0.dtype)
+    tau = jnp.concatenate([T[None], jnp.minimum(jnp.asarray(durations, q0.dtype), T)])
+    at_rest = jnp.all(qd0 == 0.0)
+    allowed = (jnp.arange(tau.shape[0]) == 0) | at_rest
+    c = cubic(q0[None], qd0[None], qf[None], qdf[None], tau)
+    m = limit_margins(c, wam)
+    rel = lambda x, lim: x / jnp.asarray(lim, q0.dtype)
+    excess = jnp.max(
+        jnp.stack([m.q_lower, m.q_upper, rel(m.qd, wam.qd_max), rel(m.qdd, wam.qdd_max)], axis=-1), axis=(-2, -1)
+    )
+    excess = jnp.where(jnp.isfinite(excess), excess, jnp.inf)
+    ok = allowed & (excess <= tol)
+    costs = cost(c, R)
+    costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+    k = jnp.where(
+        jnp.any(ok), jnp.argmin(jnp.where(ok, costs, jnp.inf)), jnp.argmin(jnp.where(allowed, excess, jnp.inf))
+    )
+    return StrikeStart(
+        t_start=T - tau[k],
+        strike=jax.tree_util.tree_map(lambda a: a[k], c),
+        limits_ok=ok[k],
+        excess=excess[k],
+        cost=costs[k],
+    )
 
 
 # Quintic stages ([M11] eqs. 7–9) ----------------------------------------------------------------------

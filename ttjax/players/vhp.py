@@ -13,13 +13,20 @@ court, crosses the plane y = y_VHP; the rest follows in closed form.
 4. racket posture by IK near the comfort posture ([M11] §IV; only the normal matters to the contact model,
    the rotation about it is left to the IK's null space), both racket faces tried;
 5. joint velocities q̇_f = J⁺ v_des ([K18] (64));
-6. the movement: the cubic strike and return of [K18] (7–8, 36–37) in a regular ``Plan``, or [M11]'s four
-   stages (awaiting, preparation, hitting ≈ 80 ms ending at the hit, finishing) as quintics (7–9),
-   ``four_stage`` / ``evaluate_four_stage``.
+6. the movement that is executed: [M11]'s awaiting stage — the arm holds q₀ for ``Plan.t_start`` — then
+   the cubic strike of [K18] (7–8) over the rest of the time to the hit, then the cubic return (36–37).
+   One cubic from rest over the whole time to the crossing (≈ 1.1 s for a centre-gun ball) to a fast
+   hitting state needs a backswing that crosses the joint limits; [M11] instead waits and then swings in
+   a short preparation and hitting stage. The strike's duration is chosen from ``VHPConfig.durations``
+   (``trajectory.strike_start``): the least-cost candidate within the limits, i.e. the earliest start that
+   fits; only an arm at rest may hold. ``VHPConfig(hold=False)`` gives the single cubic over T.
+   [M11]'s four stages as quintics (7–9) through the same hitting state remain available as
+   ``four_stage`` / ``evaluate_four_stage`` (not executed by ``Plan.evaluate``).
 
 Statuses: INVALID_BALL when an input is not finite, the ball has no legal bounce, or the plane is not crossed
 within reach after it; INFEASIBLE when the IK residual exceeds ``VHPConfig.position_tol`` /
-``normal_tol`` or a joint limit is crossed along strike or return (dense check); else CONVERGED.
+``normal_tol`` or a joint limit is crossed along the executed strike (after its hold) or the return (dense
+check); else CONVERGED.
 """
 
 from __future__ import annotations
@@ -75,6 +82,10 @@ class VHPConfig:
       normal_tol: largest accepted 1 − nᵀn_des (1e-3).
       hitting_time: duration of [M11]'s hitting stage, s (≈ 80 ms for experts).
       preparation_time: longest preparation stage of the four-stage movement, s.
+      posture_margin: how far inside the joint limits the IK keeps the hitting posture, rad.
+      hold: whether the strike may start after a hold (``Plan.t_start``); False: one cubic over the whole T.
+      durations: candidate strike durations after a hold, s (besides T itself; see
+        ``trajectory.strike_start``; default ``trajectory.STRIKE_DURATIONS``).
     """
 
     model: RacketModel = "inverse"
@@ -84,6 +95,9 @@ class VHPConfig:
     normal_tol: float = 1e-3
     hitting_time: float = 0.08
     preparation_time: float = 0.3
+    posture_margin: float = 0.1
+    hold: bool = True
+    durations: tuple[float, ...] = trajectory.STRIKE_DURATIONS
 
 
 class Crossing(NamedTuple):
@@ -175,8 +189,13 @@ def hitting_posture(
     """IK for the racket at ``target_pos`` with normal ``target_normal``, closest to ``comfort`` ([M11] §IV).
 
     Both faces are tried; each solve near the comfort posture is refined with a vanishing comfort weight so
-    the task residual is not biased by the prior. Returns (the better ``IKResult``, face ±1).
+    the task residual is not biased by the prior. The posture is kept ``config.posture_margin`` inside the
+    joint limits: the IK projects onto the limits, and a hitting posture on a limit whose hitting velocity
+    points away from it can only be reached by crossing the limit first. Returns (the better ``IKResult``,
+    face ±1).
     """
+    margin = jnp.asarray(config.posture_margin, target_pos.dtype)
+    wam = dataclasses.replace(wam, q_min=jnp.asarray(wam.q_min) + margin, q_max=jnp.asarray(wam.q_max) - margin)
 
     def attempt(face):
         first = ik.solve_ik(
@@ -238,7 +257,8 @@ def plan_one_vhp(
     Shapes: q0, qd0, q_rest (7,); ball_pos, ball_vel, spin, goal (3,); t_land (); y_vhp (). ``q_rest`` is
     also the comfort posture of the IK. ``init`` is accepted for signature compatibility and ignored (the
     VHP player has nothing to warm-start). Returns a ``Plan`` with iterations 0 and multipliers None;
-    ``eq_violation`` is the IK position residual (m), ``ineq_violation`` the largest joint-limit excess.
+    ``eq_violation`` is the IK position residual (m), ``ineq_violation`` the largest joint-limit excess,
+    both of the executed movement (``t_start`` set, see the module doc, step 6).
     """
     del init
     dtype = q0.dtype
@@ -268,8 +288,14 @@ def plan_one_vhp(
     T = jnp.maximum(cross.time, config.dt)
     T_rest = jnp.asarray(config.t_rest, dtype)
 
-    strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T, q_rest, T_rest)
     tol = config.limit_tolerance
+    if vhp.hold:
+        # Strictly inside the limits where a candidate is (tol 0); the status below allows ``tol``.
+        t_start = trajectory.strike_start(q0, qd0, q_f, qd_f, T, params.wam, vhp.durations, tol=0.0).t_start
+    else:
+        t_start = jnp.zeros_like(T)
+    # The movement that is executed (``Plan.segments`` / ``evaluate``): hold, strike over T − t_start, return.
+    strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T - t_start, q_rest, T_rest)
     limits_ok = cubic_limits_ok(strike, params.wam, config.limit_samples, tol) & cubic_limits_ok(
         ret, params.wam, config.limit_samples, tol
     )
@@ -298,6 +324,7 @@ def plan_one_vhp(
         ineq_violation=jnp.maximum(jnp.maximum(excess(strike), excess(ret)), 0.0),
         iterations=jnp.asarray(0, jnp.int32),
         multipliers=None,
+        t_start=t_start,
     )
 
 

@@ -214,7 +214,9 @@ def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> Stat
     dtype = q.dtype
     nan3 = jnp.full((3,), jnp.nan, dtype)
     nan = jnp.asarray(jnp.nan, dtype)
-    plan = hold_player(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model)
+    # with_start: every plan in the state carries t_start (0 for players without a hold), so that the
+    # placeholder and the players' plans share one pytree structure; it evaluates bit for bit as before.
+    plan = hold_player(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model).with_start()
     data = None
     if not cfg.kinematic:
         from mujoco import mjx
@@ -516,7 +518,7 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
             conds.q_init,
             conds.model,
         )
-        cand = cand._replace(multipliers=None)
+        cand = cand._replace(multipliers=None).with_start()
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
         # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
         # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.

@@ -8,8 +8,9 @@ The simulator never depends on how a plan is made. ``get_player`` maps a name to
 * "plane": a compact virtual-hitting-plane player ([M11] §IV, [K18] §6.1) assembled from ttjax's own
   pieces — ``ball.predict`` to the plane y = y_VHP after the bounce, the boundary value problem (21) for
   the outgoing velocity (``targets.outgoing_velocity``), the inverted racket model (16)
-  (``ball.racket_inverse``), IK near the rest posture and q̇_f = J⁺v (64). No optimisation of T; useful as
-  a baseline and while the full planners are not available;
+  (``ball.racket_inverse``), IK near the rest posture and q̇_f = J⁺v (64); the arm holds q₀ and strikes
+  late enough to stay inside the limits (``Plan.t_start``, as the VHP player). No optimisation of T; useful
+  as a baseline and while the full planners are not available;
 * "hold": the arm stays where it is (a plan with q_f = q₀, q̇_f = 0), for tests.
 
 A ``PlayerFn`` takes unbatched arguments (the loop vmaps it over trials):
@@ -110,7 +111,10 @@ def plane_player(
     ok_ik = pick(sols[0].pos_error, sols[1].pos_error) < 0.01
     ok_ik &= pick(sols[0].normal_error, sols[1].normal_error) < 0.01
     T = jnp.where(found, T, 0.5)
-    strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T, q_rest, T_REST)
+    # [M11]'s awaiting stage: hold q₀, then strike late enough to stay inside the limits (``Plan.t_start``).
+    durations = trajectory.STRIKE_DURATIONS
+    t_start = trajectory.strike_start(q0, qd0, q_f, qd_f, T, params.wam, durations, tol=0.0).t_start
+    strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T - t_start, q_rest, T_REST)
     viol = jnp.maximum(
         jnp.max(jnp.stack([jnp.max(v) for v in trajectory.limit_violations(strike, params.wam)])),
         jnp.max(jnp.stack([jnp.max(v) for v in trajectory.limit_violations(ret, params.wam)])),
@@ -121,7 +125,8 @@ def plane_player(
         jnp.where(ok_ik & (viol <= 0.0), PlanStatus.CONVERGED, PlanStatus.INFEASIBLE),
     )
     plan = make_plan(q0, qd0, q_f, qd_f, T, q_rest, status, face)
-    return plan._replace(ineq_violation=viol, eq_violation=pick(sols[0].pos_error, sols[1].pos_error))
+    pos_error = pick(sols[0].pos_error, sols[1].pos_error)
+    return plan._replace(ineq_violation=viol, eq_violation=pos_error, t_start=t_start)
 
 
 def _planner_player(name: str) -> PlayerFn:
