@@ -120,3 +120,36 @@ def test_four_stage_movement_passes_through_the_hit(batch):
     np.testing.assert_allclose(qd[1], one.qd_f, atol=1e-9)
     np.testing.assert_allclose(q[2], one.q_rest, atol=1e-9)
     assert float(chain.times[3] - chain.times[2]) == pytest.approx(0.08)
+
+
+Q_CENTRE = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
+CENTRE_POS = jnp.array([0.0, -4.11, -0.76])
+CENTRE_VEL = jnp.array([[0.0, 4.0, 3.84], [0.05, 4.05, 3.84], [-0.05, 3.95, 3.86], [0.0, 4.1, 3.8]])
+"""The centre gun's nominal ball (SCIENCE.md §1) and three nearby ones: slow, they reach y = −0.6 ≈ 1.1 s after
+the loop's first planning ticks."""
+
+
+@pytest.fixture(scope="module")
+def centre():
+    pred = jax.jit(lambda x, v: ball.predict(x, v, None, P, horizon=0.1))(
+        jnp.broadcast_to(CENTRE_POS, (4, 3)), CENTRE_VEL
+    )
+    pos, vel = pred.pos[:, -1], pred.vel[:, -1]
+    return pos, vel, vhp.plan_vhp(Q_CENTRE, jnp.zeros(7), pos, vel, y_vhp=Y)  # the batch fixture's compilation
+
+
+def test_held_strike_stays_within_limits_where_one_cubic_does_not(centre):
+    pos, vel, pl = centre
+    assert list(np.asarray(pl.status)) == [PlanStatus.CONVERGED] * 4
+    t_start = np.asarray(pl.t_start)
+    assert np.all(t_start > 0.2) and np.all(t_start < np.asarray(pl.T) - 0.15)
+    single = pl._replace(t_start=jnp.zeros(4))  # the same hitting states, one cubic over the whole T
+    strike, _ = single.segments()
+    excess = jnp.max(jnp.stack([jnp.max(v, axis=-1) for v in ttjax.trajectory.limit_violations(strike, P.wam)]), 0)
+    assert float(excess[0]) > 0.1  # the nominal ball: the one cubic swings far past a joint limit
+    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), pl._replace(multipliers=None), single)
+    check = verify_plan(both, jnp.concatenate([pos, pos]), jnp.concatenate([vel, vel]), None, P)
+    assert bool(jnp.all(check.limits_ok[:4]))  # executed as planned (Plan.evaluate): within limits
+    assert list(np.asarray(check.outcome[:4])) == [Outcome.RETURNED] * 4
+    assert not bool(check.limits_ok[4])
+    np.testing.assert_allclose(check.hit_time[:4], pl.T, atol=5e-3)  # the hit at T, after the hold
