@@ -19,6 +19,7 @@ A ``PlayerFn`` takes unbatched arguments (the loop vmaps it over trials):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -44,6 +45,7 @@ __all__ = [
 PlayerFn = Callable[..., Plan]
 PLANNER_PLAYERS = ("vhp", "focused", "defensive")
 T_REST = 1.0  # return duration, s ([K18] §4)
+POSTURE_MARGIN = 0.1  # the "plane" player's hitting posture stays this far inside the joint limits, rad
 
 
 def make_plan(q0, qd0, q_f, qd_f, T, q_rest, status, face=1.0) -> Plan:
@@ -101,7 +103,12 @@ def plane_player(
     T = pred.t[k] + w * (pred.t[k + 1] - pred.t[k])
     out = targets.outgoing_velocity(b, spin, goal, t_land, params)
     v_r, n_r = ballmod.racket_inverse(v_in, spin, out, params.ball)
-    sols = [ik.solve_ik(b, n_r, q_rest, params.wam, face=f) for f in (1.0, -1.0)]
+    # IK POSTURE_MARGIN inside the limits: a posture on a limit, left at speed, is reached by crossing it.
+    m = POSTURE_MARGIN
+    wam_ik = dataclasses.replace(
+        params.wam, q_min=jnp.asarray(params.wam.q_min) + m, q_max=jnp.asarray(params.wam.q_max) - m
+    )
+    sols = [ik.solve_ik(b, n_r, q_rest, wam_ik, face=f) for f in (1.0, -1.0)]
     err = lambda s: s.pos_error + s.normal_error
     use_plus = err(sols[0]) <= err(sols[1])
     pick = lambda a, b_: jnp.where(use_plus, a, b_)
