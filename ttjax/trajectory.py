@@ -497,7 +497,7 @@ def strike_start(
     R: ArrayLike | None = None,
     tol: float = 1e-3,
 ) -> StrikeStart:
-    """The latest-needed start of a cubic strike that must hit at T: hold q₀, then strike over τ ≤ T.
+    """When to start a cubic strike that must hit at T: hold q₀ for T − τ, then strike over τ ≤ T.
 
     A cubic from rest over the whole time to the hit (often ≈ 1 s) to a fast hitting state swings far back
     first (a2 < 0 once q̇_f τ > 3 (q_f − q₀)) and may cross the joint limits; a shorter strike, started

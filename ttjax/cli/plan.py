@@ -72,6 +72,7 @@ def plan_command(
         "player": player,
         "status": status_name(int(plan.status)),
         "T": float(plan.T),
+        "t_start": 0.0 if plan.t_start is None else float(plan.t_start),  # hold before the strike (VHP)
         "q_f": np.asarray(plan.q_f).round(6).tolist(),
         "qd_f": np.asarray(plan.qd_f).round(6).tolist(),
         "face": int(plan.face),
