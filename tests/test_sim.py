@@ -224,7 +224,7 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
 @pytest.fixture(scope="module", params=AGREE_PLAYERS)
 def loop_vs_planner(request):
     """One compiled closed loop per player on three balls of seed 7 (for the defensive player a
-    MAX_ITERATIONS, an INFEASIBLE and a CONVERGED first plan; for the VHP three feasible ones, two of them
+    MAX_ITERATIONS, an INFEASIBLE and a CONVERGED first plan; for the VHP three feasible ones, one of them
     holding before the strike, ``Plan.t_start``). The
     player is re-asked at 10 Hz after an unusable plan (50 Hz by default) to keep the suite fast."""
     return request.param, _loop_against_planner(request.param, 3, check_rate=10.0)
