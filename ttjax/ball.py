@@ -41,6 +41,7 @@ __all__ = [
     "step_rk4",
     "predict",
     "return_flight",
+    "return_events",
     "on_table",
     "court_side",
     "ROLLING_CAP",
@@ -568,8 +569,23 @@ def return_flight(
     """
     params = Params() if params is None else params
     _check_vectors(ball_pos=ball_pos, ball_vel=ball_vel, racket_vel=racket_vel, racket_normal=racket_normal)
+    vel_out = racket_contact(ball_vel, spin, racket_vel, racket_normal, params.ball)
+    return return_events(ball_pos, vel_out, spin, params, steps=steps, newton=newton)
+
+
+def return_events(
+    ball_pos: jax.Array,
+    vel_out: jax.Array,
+    spin: jax.Array | None,
+    params: Params | None = None,
+    *,
+    steps: int = 6,
+    newton: int = 3,
+) -> ReturnFlight:
+    """The flight part of ``return_flight``: net crossing and landing of a ball leaving ``ball_pos`` with
+    ``vel_out`` (..., 3), by Newton's method on the flight time (see ``return_flight``)."""
+    params = Params() if params is None else params
     table, bp = params.table, params.ball
-    vel_out = racket_contact(ball_vel, spin, racket_vel, racket_normal, bp)
     ball_pos = jnp.broadcast_to(jnp.asarray(ball_pos, vel_out.dtype), vel_out.shape)
     spin = _spin_or_zero(spin, vel_out)
     spin = jnp.broadcast_to(spin, vel_out.shape)

@@ -14,10 +14,12 @@ curvature)
 
 with φ the squared distances to the hitting and landing sets (α = 10), subject to the sets as constraints
 and the joint limits (57–58; here over the return as well, so that every accepted plan can be executed).
-The return flight is ``ball.return_flight`` (events by Newton on the flight time): smooth in (q_f, q̇_f, T).
+The return flight is ``ball.return_events`` after ``ball.racket_contact`` (events by Newton on the flight time): smooth in (q_f, q̇_f, T).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,9 +45,31 @@ def _contact(x: jax.Array, p: StrikeProblem):
     return hit_state(x, p)
 
 
-def _return(x: jax.Array, p: StrikeProblem) -> ballmod.ReturnFlight:
+class _Return(NamedTuple):
+    """What the sets (44–49) need of the return flight."""
+
+    land: jax.Array  # landing point (x, y), m
+    net_z: jax.Array  # height of the net crossing, m
+    net_time: jax.Array  # s after the hit
+    land_time: jax.Array
+    landed: jax.Array  # 1.0 if the landing was found within the flight's horizon, else 0.0
+
+
+def _return_vector(ball_pos, vel_out, spin, params):
+    rf = ballmod.return_events(ball_pos, vel_out, spin, params)
+    return jnp.concatenate(
+        [
+            rf.landing.pos[:2],
+            jnp.stack([rf.net.pos[2], rf.net.time, rf.landing.time, rf.landing.occurred.astype(vel_out.dtype)]),
+        ]
+    )
+
+
+def _return(x: jax.Array, p: StrikeProblem) -> _Return:
     _, normal, vel, b, bv = _contact(x, p)
-    return ballmod.return_flight(b, bv, p.spin, vel, normal, p.params)
+    vel_out = ballmod.racket_contact(bv, p.spin, vel, normal, p.params.ball)
+    r = _return_vector(b, vel_out, p.spin, p.params)
+    return _Return(r[:2], r[2], r[3], r[4], r[5])
 
 
 def _landing_box(p: StrikeProblem, dtype, margin: float = LANDING_MARGIN):
@@ -76,7 +100,7 @@ def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """
     rf = _return(x, p)
     lo, hi = _landing_box(p, x.dtype, margin=0.0)
-    land = rf.landing.pos[:2]
+    land = rf.land
     outside = jnp.maximum(lo - land, 0.0) + jnp.maximum(land - hi, 0.0)  # one side at most is non-zero
     return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(x, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
 
@@ -91,8 +115,8 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     rf = _return(x, p)
     t = p.params.table
     lo, hi = _landing_box(p, x.dtype)
-    land = rf.landing.pos[:2]
-    net_z = rf.net.pos[2] - t.z
+    land = rf.land
+    net_z = rf.net_z - t.z
     r = p.params.ball.ball_radius
     task = jnp.concatenate(
         [
@@ -102,8 +126,8 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
                 [
                     t.net_height + r + NET_MARGIN - net_z,  # above the net (44–45)
                     net_z - t.wall_height,  # below the wall (46)
-                    rf.net.time - rf.landing.time + 0.02,  # crosses the net before it lands
-                    0.5 - rf.landing.occurred.astype(x.dtype),  # lands within the horizon at all
+                    rf.net_time - rf.land_time + 0.02,  # crosses the net before it lands
+                    0.5 - rf.landed,  # lands within the horizon at all
                 ]
             ),
         ]
