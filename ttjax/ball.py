@@ -47,6 +47,7 @@ __all__ = [
 ]
 
 Integrator = Literal["symplectic", "rk4"]
+Events = Literal["all", "table"]
 
 ROLLING_CAP = 0.4
 """Upper bound 2/5 of α in the table rebound (10–13): the ball starts rolling (Nakashima et al.)."""
@@ -332,8 +333,22 @@ class _Flight(NamedTuple):
     bounces: jax.Array
 
 
-def _flight_step(state: _Flight, t0, spin, params: Params, dt: float, step, table_bounce: bool) -> _Flight:
-    """Advance one step with table bounce, net crossing and floor contact handled inside the step."""
+def _flight_step(
+    state: _Flight,
+    t0,
+    spin,
+    params: Params,
+    dt: float,
+    step,
+    table_bounce: bool,
+    net: bool = True,
+    floor: bool = True,
+) -> _Flight:
+    """Advance one step with table bounce, net crossing and floor contact handled inside the step.
+
+    ``net`` / ``floor`` (static) switch those events off (their ``Event`` then never occurs and the floor
+    does not stop the ball), for callers that only need the path and the table bounce.
+    """
     ball, table = params.ball, params.table
     x0, v0 = state.pos, state.vel
     x1, v1 = step(x0, v0, spin, dt, ball)
@@ -351,27 +366,30 @@ def _flight_step(state: _Flight, t0, spin, params: Params, dt: float, step, tabl
         x1 = jnp.where(hit_table[..., None], xb, x1)
         v1 = jnp.where(hit_table[..., None], vb, v1)
 
-    # Net plane y = y_net, crossed in either direction.
-    g0, g1 = x0[..., 1] - table.y_net, x1[..., 1] - table.y_net
-    crosses_net = state.active & (g0 * g1 <= 0) & (g0 != g1)
-    tau_n = _crossing_fraction(g0, g1, v0[..., 1] * dt, v1[..., 1] * dt)
-    xn, vn = _interpolate_state(x0, v0, x1, v1, dt, tau_n)
-    net_event = _record(state.net, crosses_net, t0 + tau_n * dt, xn, vn)
+    net_event, floor_event, active = state.net, state.floor, state.active
+    if net:
+        # Net plane y = y_net, crossed in either direction.
+        g0, g1 = x0[..., 1] - table.y_net, x1[..., 1] - table.y_net
+        crosses_net = state.active & (g0 * g1 <= 0) & (g0 != g1)
+        tau_n = _crossing_fraction(g0, g1, v0[..., 1] * dt, v1[..., 1] * dt)
+        xn, vn = _interpolate_state(x0, v0, x1, v1, dt, tau_n)
+        net_event = _record(state.net, crosses_net, t0 + tau_n * dt, xn, vn)
 
-    # Floor: the ball stops there (nothing after it matters for a strike).
-    low = table.floor_z + ball.ball_radius
-    h0, h1 = x0[..., 2] - low, x1[..., 2] - low
-    lands = state.active & (h0 > 0) & (h1 <= 0) & ~hit_table
-    tau_f = _crossing_fraction(h0, h1, v0[..., 2] * dt, v1[..., 2] * dt)
-    xf, vf = _interpolate_state(x0, v0, x1, v1, dt, tau_f)
-    floor_event = _record(state.floor, lands, t0 + tau_f * dt, xf, vf)
-    x1 = jnp.where(lands[..., None], xf, x1)
-    v1 = jnp.where(lands[..., None], 0.0, v1)
-
-    stopped = ~state.active
-    x1 = jnp.where(stopped[..., None], x0, x1)
-    v1 = jnp.where(stopped[..., None], v0, v1)
-    return _Flight(x1, v1, state.active & ~lands, table_event, net_event, floor_event, state.bounces + hit_table)
+    if floor:
+        # Floor: the ball stops there (nothing after it matters for a strike).
+        low = table.floor_z + ball.ball_radius
+        h0, h1 = x0[..., 2] - low, x1[..., 2] - low
+        lands = state.active & (h0 > 0) & (h1 <= 0) & ~hit_table
+        tau_f = _crossing_fraction(h0, h1, v0[..., 2] * dt, v1[..., 2] * dt)
+        xf, vf = _interpolate_state(x0, v0, x1, v1, dt, tau_f)
+        floor_event = _record(state.floor, lands, t0 + tau_f * dt, xf, vf)
+        x1 = jnp.where(lands[..., None], xf, x1)
+        v1 = jnp.where(lands[..., None], 0.0, v1)
+        stopped = ~state.active
+        x1 = jnp.where(stopped[..., None], x0, x1)
+        v1 = jnp.where(stopped[..., None], v0, v1)
+        active = state.active & ~lands
+    return _Flight(x1, v1, active, table_event, net_event, floor_event, state.bounces + hit_table)
 
 
 def _check_vectors(**arrays) -> None:
@@ -384,7 +402,19 @@ def _check_vectors(**arrays) -> None:
             raise ValueError(f"{name}: expected shape (..., 3) in metres/seconds, got {shape}")
 
 
-def _fly(pos, vel, spin, params: Params, dt: float, n_steps: int, integrator: str, table_bounce: bool, store: bool):
+def _fly(
+    pos,
+    vel,
+    spin,
+    params: Params,
+    dt: float,
+    n_steps: int,
+    integrator: str,
+    table_bounce: bool,
+    store: bool,
+    net: bool = True,
+    floor: bool = True,
+):
     step = _stepper(integrator)
     _check_vectors(pos=pos, vel=vel, spin=spin)
     dtype = jnp.result_type(pos, vel, float)
@@ -395,7 +425,7 @@ def _fly(pos, vel, spin, params: Params, dt: float, n_steps: int, integrator: st
     init = _Flight(pos, vel, jnp.ones(pos.shape[:-1], bool), empty, empty, empty, jnp.zeros(pos.shape[:-1], jnp.int32))
 
     def body(state, k):
-        new = _flight_step(state, k * dt, spin, params, dt, step, table_bounce)
+        new = _flight_step(state, k * dt, spin, params, dt, step, table_bounce, net, floor)
         return new, ((new.pos, new.vel) if store else None)
 
     final, path = jax.lax.scan(body, init, jnp.arange(n_steps, dtype=dtype))
@@ -466,6 +496,7 @@ def predict(
     dt: float = 0.002,
     horizon: float = 1.0,
     integrator: Integrator = "symplectic",
+    events: Events = "all",
 ) -> Prediction:
     """Predict a ball's flight over ``horizon`` seconds, bouncing on the table, with events.
 
@@ -475,13 +506,21 @@ def predict(
       params: setup parameters (defaults: ``Params()``).
       dt: integration step, s (static). horizon: s (static); N = round(horizon / dt) steps.
       integrator: "symplectic" (the papers' choice, eq. 1) or "rk4".
+      events: "all" (table, net, floor) or "table": only the table-top crossing and the bounces (10–13);
+        then ``net`` and ``floor`` never occur, ``net_hit`` is False and the ball flies through the floor
+        plane. The strike planners' fast path: RK4 at 10 ms with "table" agrees with an RK4 integration at
+        2 ms to ≈ 0.1 mm and 1e-8 s on the bounce (tested) at a fraction of the cost (the in-step event code
+        is most of a step's cost).
     Returns:
       A ``Prediction``; every field is finite, events that do not happen have ``occurred`` False.
     """
     params = Params() if params is None else params
     n = _n_steps(horizon, dt)
+    if events not in ("all", "table"):
+        raise ValueError(f"events: unknown {events!r} (expected 'all' or 'table')")
+    every = events == "all"
     final, table_ev, net_ev, floor_ev, (path_x, path_v) = _fly(
-        pos, vel, spin, params, dt, n, integrator, table_bounce=True, store=True
+        pos, vel, spin, params, dt, n, integrator, table_bounce=True, store=True, net=every, floor=every
     )
     x0 = jnp.broadcast_to(jnp.asarray(pos, final.pos.dtype), final.pos.shape)
     v0 = jnp.broadcast_to(jnp.asarray(vel, final.pos.dtype), final.pos.shape)

@@ -2,9 +2,10 @@
 
 Pipeline for one ball (all of it jittable; batches are ``vmap`` of it):
 
-1. predict the incoming ball over ``horizon`` (``ball.predict``, 2 ms symplectic Euler with events);
+1. predict the incoming ball over ``horizon`` (``ball.predict``: RK4 of (9) every 10 ms, the table bounce
+   (10–13) split inside the step);
 2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
-3. compute the desired racket quantities on the path (BVP (21) and inverted contact model (16));
+3. compute the desired racket quantities over the window (BVP (21) and inverted contact model (16));
 4. initialise by IK at the guessed hitting time (or from a previous ``Plan``: online corrections);
 5. solve the player's constrained problem with ``ttjax.solve`` (augmented Lagrangian);
 6. check the joint limits densely along strike and return and set the per-ball status.
@@ -41,9 +42,14 @@ class PlannerConfig:
     Attributes:
       horizon: prediction horizon from the planning instant, s. The MPI ball gun's balls need ≈ 1.4 s from
         launch to the robot, so 1.6 s covers planning from any instant after launch.
-      dt: prediction step, s (2 ms as in [K18]).
-      table_stride: the desired racket quantities are computed every ``table_stride`` prediction samples
-        (10 ms) and interpolated in T.
+      dt: step of the papers' 2 ms symplectic-Euler prediction ([K18] eq. 1), s (the VHP player's).
+      path_dt: prediction step of the Focused and Defensive Players, s: RK4 of (9) with the table bounce
+        (10–13) split inside the step and no other event (``ball.predict(..., integrator="rk4",
+        events="table")``), within 0.1 mm and 1e-8 s (bounce) of RK4 at 2 ms. The same 10 ms grid carries
+        the desired racket quantities, interpolated in T.
+      table_samples: samples of that grid on which the desired racket quantities (21, 16) are solved, from
+        the hitting window's start on (``targets.hit_table_window``); 64 × 10 ms covers the ball-gun windows
+        (≤ 0.6 s). A longer window is cut to the solved span.
       t_rest: duration of the return to the rest posture, s ([K18]: 1.0).
       t_land: default T_land of the Focused Player, s.
       limit_samples: points per segment of the dense joint-limit check.
@@ -56,7 +62,8 @@ class PlannerConfig:
 
     horizon: float = 1.6
     dt: float = 0.002
-    table_stride: int = 5
+    path_dt: float = 0.01
+    table_samples: int = 64
     t_rest: float = 1.0
     t_land: float = 0.6
     limit_samples: int = 100
@@ -78,10 +85,6 @@ def _check_player(player: str, optimising: bool = False) -> None:
         raise ValueError(f"player: unknown {player!r} (expected one of {', '.join(PLAYERS)})")
     if optimising and player not in _PROBLEMS:
         raise ValueError(f"player: {player!r} is solved in closed form; use ttjax.players.vhp for it")
-
-
-def _coarse(pred: ballmod.Prediction, stride: int) -> ballmod.Prediction:
-    return pred._replace(t=pred.t[::stride], pos=pred.pos[..., ::stride, :], vel=pred.vel[..., ::stride, :])
 
 
 def _dense_limits_ok(plan: Plan, params: Params, samples: int, tol: float) -> jax.Array:
@@ -151,10 +154,14 @@ def prepare(
     t_land = jnp.where(t_land_ok, t_land, config.t_land)
     inputs_ok = ok_p & ok_v & ok_s & ok_r & ok_q & ok_qd & ok_g & t_land_ok
 
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon)
+    pred = ballmod.predict(
+        ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
+    )
     window = common.hitting_window(pred, q0, params)
-    table = targets.hit_table(_coarse(pred, config.table_stride), spin, goal, t_land, params)
-    x_ik, face_ik, _ = common.initial_guess(table, q0, window.t_guess, params, comfort=q_rest)
+    table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
+    t_hi = jnp.maximum(jnp.minimum(window.t_hi, t_max), window.t_lo)
+    t_guess = jnp.minimum(window.t_guess, t_hi)
+    x_ik, face_ik, _ = common.initial_guess(table, q0, t_guess, params, comfort=q_rest)
 
     if init is not None:
         x_init = common.join(init.q_f, init.qd_f, init.T)
@@ -173,7 +180,7 @@ def prepare(
         table=table,
         spin=spin,
         t_lo=window.t_lo,
-        t_hi=window.t_hi,
+        t_hi=t_hi,
         face=face,
         weights=jnp.ones(7, dtype),
         params=params,

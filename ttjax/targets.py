@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from ttjax import ball as ballmod
 from ttjax.params import Params
 
-__all__ = ["HitTable", "outgoing_velocity", "hit_table", "interpolate", "default_goal"]
+__all__ = ["HitTable", "outgoing_velocity", "hit_table", "hit_table_window", "interpolate", "default_goal"]
 
 
 def default_goal(params: Params) -> jax.Array:
@@ -37,6 +37,19 @@ def _fly_for(pos, vel, spin, params: Params, duration, steps: int):
     return jax.lax.fori_loop(0, steps, body, (pos, vel))[0]
 
 
+def _solve3(a: jax.Array, b: jax.Array) -> jax.Array:
+    """x with a x = b for batches of 3×3 systems, a (..., 3, 3), b (..., 3), by cofactors (Cramer's rule).
+
+    Elementwise, so XLA fuses it (a batched LU is a library call per batch on the CPU); the Jacobians of
+    (21) are ≈ t_land·I, far from singular.
+    """
+    c0 = jnp.cross(a[..., 1, :], a[..., 2, :])
+    c1 = jnp.cross(a[..., 2, :], a[..., 0, :])
+    c2 = jnp.cross(a[..., 0, :], a[..., 1, :])
+    det = jnp.sum(a[..., 0, :] * c0, axis=-1)
+    return (c0 * b[..., :1] + c1 * b[..., 1:2] + c2 * b[..., 2:]) / det[..., None]
+
+
 def outgoing_velocity(
     pos: jax.Array,
     spin: jax.Array | None,
@@ -45,15 +58,20 @@ def outgoing_velocity(
     params: Params,
     *,
     init: jax.Array | None = None,
-    newton_steps: int = 4,
+    newton_steps: int = 2,
+    coarse_steps: int = 4,
+    chord_steps: int = 2,
     flight_steps: int = 20,
 ) -> jax.Array:
     """Solve the boundary value problem (21): the velocity o with which a ball leaving ``pos`` reaches
-    ``goal`` after ``t_land`` seconds under the flight model (9).
+    ``goal`` after ``t_land`` seconds under the flight model (9), integrated by ``flight_steps`` RK4 steps.
 
-    Newton's method on o ↦ b(t_land; pos, o) − goal with the exact 3×3 Jacobian, started from the drag-free
-    closed form o = (goal − pos − ½ g t²e_z)/t (or from ``init``, e.g. the previous time step's solution).
-    Converges quadratically: 4 steps reach ≪ 1 mm for table tennis speeds.
+    Two stages, all samples at once (elementwise over the batch): ``newton_steps`` Newton steps on a coarse
+    model of the flight (``coarse_steps`` RK4 steps) with its exact 3×3 Jacobian (forward mode), started from
+    the drag-free closed form o = (goal − pos − ½ g t²e_z)/t (or from ``init``); then ``chord_steps`` chord
+    steps on the accurate flight with the coarse Jacobian kept. The coarse Jacobian differs from the
+    accurate one by ≈ 1e-3 (relative), so each chord step gains three digits: the defaults agree with a
+    converged Newton solve on the accurate flight to ≈ 1e-8 m/s (tested) for a fifth of its flights.
 
     Args:
       pos: start positions (..., 3); spin: (..., 3) or None; goal: (..., 3); t_land: (...) s.
@@ -67,18 +85,24 @@ def outgoing_velocity(
     g = jnp.zeros_like(pos).at[..., 2].set(params.ball.gravity)
     o = (goal - pos - 0.5 * g * t_land[..., None] ** 2) / t_land[..., None] if init is None else init
 
-    def solve_one(p, w, gl, tl, o0):
-        f = lambda o_: _fly_for(p, o_, w, params, tl, flight_steps) - gl
+    def land(o_, steps):
+        return _fly_for(pos, o_, spin, params, t_land, steps) - goal
 
-        def newton(o_, _):
-            r, jac = f(o_), jax.jacfwd(f)(o_)
-            return o_ - jnp.linalg.solve(jac, r), None
+    # Forward mode over the three directions at once: the tangents ride along the batch of the flight.
+    eye = jnp.eye(3, dtype=pos.dtype)
 
-        return jax.lax.scan(newton, o0, None, length=newton_steps)[0]
+    def newton(_, carry):
+        o_, _ = carry
+        tangent = lambda e: jax.jvp(lambda v: land(v, coarse_steps), (o_,), (jnp.broadcast_to(e, o_.shape),))
+        r, cols = jax.vmap(tangent)(eye)
+        jac = jnp.moveaxis(cols, 0, -1)  # (..., 3 residual, 3 velocity)
+        return o_ - _solve3(jac, r[0]), jac
 
-    flat = lambda a, k: a.reshape((-1,) + a.shape[a.ndim - k :])
-    out = jax.vmap(solve_one)(flat(pos, 1), flat(spin, 1), flat(goal, 1), t_land.reshape(-1), flat(o, 1))
-    return out.reshape(pos.shape)
+    # rolled loops: one traced copy of each stage keeps the compile short
+    jac = t_land[..., None, None] * eye  # the drag-free Jacobian, used if newton_steps = 0
+    o, jac = jax.lax.fori_loop(0, newton_steps, newton, (o, jnp.broadcast_to(jac, o.shape + (3,))))
+    o = jax.lax.fori_loop(0, chord_steps, lambda _, o_: o_ - _solve3(jac, land(o_, flight_steps)), o)
+    return o
 
 
 class HitTable(NamedTuple):
@@ -99,6 +123,16 @@ class HitTable(NamedTuple):
     racket_normal: jax.Array
 
 
+def _racket_quantities(pos, vel, spin, goal, t_land, params: Params):
+    """(o, v_des, n_des) at ball states (..., K, 3): the BVP (21), then the inverted racket model (16)."""
+    expand = lambda a: None if a is None else jnp.broadcast_to(jnp.asarray(a)[..., None, :], pos.shape)
+    w = expand(spin)
+    t = jnp.broadcast_to(jnp.asarray(t_land, pos.dtype)[..., None], pos.shape[:-1])
+    out = outgoing_velocity(pos, w, expand(goal), t, params)
+    v_des, n_des = ballmod.racket_inverse(vel, w, out, params.ball)
+    return out, v_des, n_des
+
+
 def hit_table(
     pred: ballmod.Prediction,
     spin: jax.Array | None,
@@ -112,17 +146,45 @@ def hit_table(
       pred: ``ball.predict`` output for one ball (path (K, 3)) or a batch ((..., K, 3)).
       spin: the ball's spin (..., 3) or None; goal: b_goal (..., 3); t_land: T_land (...), s.
     """
+    out, v_des, n_des = _racket_quantities(pred.pos, pred.vel, spin, goal, t_land, params)
+    return HitTable(pred.t[1] - pred.t[0], pred.pos, pred.vel, out, v_des, n_des)
+
+
+def hit_table_window(
+    pred: ballmod.Prediction,
+    spin: jax.Array | None,
+    goal: jax.Array,
+    t_land: jax.Array | float,
+    params: Params,
+    t_lo: jax.Array,
+    samples: int,
+) -> tuple[HitTable, jax.Array]:
+    """``hit_table`` solved only on ``samples`` consecutive samples from t_lo on (the hitting window).
+
+    The solver never looks outside its window [t_lo, t_hi] (T is bounded there), so the BVP (21) and (16)
+    are solved on the samples from the one before t_lo on (the Catmull–Rom stencil of ``interpolate``) and
+    the table keeps the whole path's grid: ``ball_pos``/``ball_vel`` on every sample, the racket quantities
+    held at the nearest solved sample outside the solved span.
+
+    Args:
+      pred: ``ball.predict`` output (path (..., K, 3)); spin, goal, t_land: as ``hit_table``.
+      t_lo: start of the hitting window (...), s; samples: solved samples (static, ≤ K).
+    Returns:
+      (table, t_max): the table on the whole grid, and the latest hitting time (...) whose interpolation
+      uses solved samples only (clamp the window's t_hi to it).
+    """
     pos, vel = pred.pos, pred.vel
     k = pos.shape[-2]
-    expand = lambda a: None if a is None else jnp.broadcast_to(jnp.asarray(a)[..., None, :], pos.shape)
-    w = expand(spin)
-    out = outgoing_velocity(
-        pos, w, expand(goal), jnp.broadcast_to(jnp.asarray(t_land, pos.dtype)[..., None], pos.shape[:-1]), params
-    )
-    v_des, n_des = ballmod.racket_inverse(vel, w, out, params.ball)
+    n = min(samples, k)
     dt = pred.t[1] - pred.t[0]
-    del k
-    return HitTable(dt, pos, vel, out, v_des, n_des)
+    first = jnp.clip(jnp.floor(t_lo / dt).astype(jnp.int32) - 1, 0, k - n)
+    take = lambda a, idx: jnp.take_along_axis(a, idx[..., None], axis=-2)
+    span = first[..., None] + jnp.arange(n)
+    solved = _racket_quantities(take(pos, span), take(vel, span), spin, goal, t_land, params)
+    back = jnp.clip(jnp.arange(k) - first[..., None], 0, n - 1)
+    out, v_des, n_des = (take(a, back) for a in solved)
+    last = jnp.where(first + n >= k, k - 1, first + n - 3)  # T up to here reads samples ≤ first + n − 1
+    return HitTable(dt, pos, vel, out, v_des, n_des), last.astype(dt.dtype) * dt
 
 
 def interpolate(values: jax.Array, t: jax.Array, dt: jax.Array) -> jax.Array:

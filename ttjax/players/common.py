@@ -159,6 +159,12 @@ class Window(NamedTuple):
     valid: jax.Array
 
 
+def _linear_root(t0, dt, f0, f1):
+    """Time in [t0, t0 + dt] where the linear interpolant of f (f0 at t0, f1 at t0 + dt) vanishes."""
+    den = f0 - f1
+    return t0 + dt * f0 / jnp.where(den != 0, den, 1.0)
+
+
 def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
     """Hitting times after a legal bounce on the robot's court with the ball within reach.
 
@@ -166,22 +172,46 @@ def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, marg
     did) and some later sample lies within
     ``REACH`` of the shoulder above the table-top plane. The initial guess is the time the ball crosses the
     plane y = y_racket(q0) (the current racket's y, as a virtual hitting plane), or the middle of the window.
+    The window's ends and the guess lie between samples: each condition is a margin (time after the bounce,
+    distance inside the reach, height above the table top) whose sign change is located by linear
+    interpolation between the neighbouring samples, so they do not depend on the sampling step beyond
+    O(dt²) (the planner predicts every 10 ms).
     """
     t = pred.t
+    dt = t[1] - t[0]
+    last = t.shape[0] - 1
     bounce_ok = ballmod.legal_incoming(pred, params.table)
-    after = t > ballmod.strike_after(pred) + margin
     dist = jnp.linalg.norm(pred.pos - SHOULDER.astype(pred.pos.dtype), axis=-1)
-    above = pred.pos[..., 2] > params.table.z + params.ball.ball_radius
-    ok = after & (dist < REACH) & above  # samples after a floor contact rest on the floor: not above
+    margins = jnp.stack(
+        [
+            t - (ballmod.strike_after(pred) + margin),
+            REACH - dist,
+            pred.pos[..., 2] - (params.table.z + params.ball.ball_radius),  # samples after a floor contact rest
+        ],
+        axis=-1,
+    )  # (K, 3), all > 0 where the ball may be struck
+    ok = jnp.all(margins > 0, axis=-1)
     any_ok = jnp.any(ok)
-    t_lo = jnp.min(jnp.where(ok, t, jnp.inf))
-    t_hi = jnp.max(jnp.where(ok, t, -jnp.inf))
+    k_lo = jnp.argmax(ok)
+    k_hi = last - jnp.argmax(ok[::-1])
+    # entry: the latest root among the conditions that were not yet met at the sample before
+    before, at = margins[jnp.maximum(k_lo - 1, 0)], margins[k_lo]
+    entry = jnp.max(jnp.where(before <= 0, _linear_root(t[k_lo] - dt, dt, before, at), -jnp.inf))
+    t_lo = jnp.where(k_lo > 0, entry, t[k_lo])
+    # exit: the earliest root among the conditions no longer met at the sample after
+    at, after = margins[k_hi], margins[jnp.minimum(k_hi + 1, last)]
+    leave = jnp.min(jnp.where(after <= 0, _linear_root(t[k_hi], dt, at, after), jnp.inf))
+    t_hi = jnp.where(k_hi < last, leave, t[k_hi])
     t_lo = jnp.where(any_ok, t_lo, t[1])
     t_hi = jnp.where(any_ok, t_hi, t[-1])
     y_racket = kinematics.racket_pose(q0, params.wam)[0][1]
-    crossing = ok & (pred.pos[..., 1] >= y_racket)
-    t_cross = jnp.min(jnp.where(crossing, t, jnp.inf))
-    t_guess = jnp.where(jnp.isfinite(t_cross), t_cross, 0.5 * (t_lo + t_hi))
+    y = pred.pos[..., 1]
+    crossing = ok & (y >= y_racket)
+    k_c = jnp.argmax(crossing)
+    y_prev = y[jnp.maximum(k_c - 1, 0)]
+    between = (k_c > 0) & (y_prev < y_racket)
+    t_cross = jnp.where(between, _linear_root(t[k_c] - dt, dt, y_prev - y_racket, y[k_c] - y_racket), t[k_c])
+    t_guess = jnp.where(jnp.any(crossing), jnp.clip(t_cross, t_lo, t_hi), 0.5 * (t_lo + t_hi))
     return Window(t_lo, t_hi, t_guess, bounce_ok & any_ok)
 
 
@@ -208,15 +238,15 @@ def initial_guess(
         res = ik.solve_ik(target, n_des, q0, params.wam, comfort=comfort, face=face)
         return res, res.pos_error + 0.2 * res.normal_error
 
-    res_p, err_p = attempt(1.0)
-    res_m, err_m = attempt(-1.0)
-    use_p = err_p <= err_m
-    q_f = jnp.where(use_p, res_p.q, res_m.q)
+    # both faces in one batched solve: one loop of 2-wide steps instead of two loops (half the ops, compile)
+    res, err = jax.vmap(attempt)(jnp.array([1.0, -1.0], q0.dtype))
+    use_p = err[0] <= err[1]
+    q_f = jnp.where(use_p, res.q[0], res.q[1])
     face = jnp.where(use_p, 1.0, -1.0).astype(q0.dtype)
     qd_f = ik.velocity_ik(q_f, v_des, params.wam)
     qd_max = jnp.asarray(params.wam.qd_max, q0.dtype)
     qd_f = jnp.clip(qd_f, -0.9 * qd_max, 0.9 * qd_max)
-    return join(q_f, qd_f, t_guess), face, jnp.minimum(err_p, err_m)
+    return join(q_f, qd_f, t_guess), face, jnp.min(err)
 
 
 def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
