@@ -62,11 +62,20 @@ def solve_ik(
     comfort = q_init if comfort is None else comfort
     lo, hi = jnp.asarray(wam.q_min, q_init.dtype), jnp.asarray(wam.q_max, q_init.dtype)
     f = lambda q: _residual(q, target_pos, target_normal, comfort, comfort_weight, face, wam)
+    eye = jnp.eye(q_init.shape[-1], dtype=q_init.dtype)
 
     def body(_, q):
-        r, jac = f(q), jax.jacfwd(f)(q)
-        h = jac.T @ jac + damping * jnp.eye(q.shape[-1], dtype=q.dtype)
-        return jnp.clip(q - jnp.linalg.solve(h, jac.T @ r), lo, hi)
+        # the residual's Jacobian in closed form (the kinematics' analytic position and normal Jacobians,
+        # one forward pass shared by XLA), not by forward mode through the chain: a third of the ops
+        jac = jnp.concatenate(
+            [
+                kinematics.racket_jacobian(q, wam),
+                0.3 * face * kinematics.normal_jacobian(q, wam),
+                comfort_weight * eye,
+            ]
+        )
+        h = jac.T @ jac + damping * eye
+        return jnp.clip(q - jnp.linalg.solve(h, jac.T @ f(q)), lo, hi)
 
     q = jax.lax.fori_loop(0, iterations, body, jnp.clip(q_init, lo, hi))
     pos, rot = kinematics.racket_pose(q, wam)

@@ -1,6 +1,9 @@
 """`ttjax bench plan`: single-ball latency, batch throughput and verified success of the players.
 
 * latency: ahead-of-time compiled planner for one ball, jit-warm, median and p90 over many random balls;
+* phases: the preparation stage (``planner.prepare``) for one ball, each phase jitted on its own (prediction,
+  hitting window, racket table, IK start) and the whole of it: compile seconds, jit-warm median and p90 over
+  gun balls;
 * throughput: strikes per second for several batch sizes, with compile times;
 * success: balls from the ball-gun distributions of SCIENCE.md §1 (left, centre, right; std 0.05 on
   position and velocity), the arm starting from the MPI posture of the same name, one plan from the true
@@ -23,7 +26,8 @@ from ttjax import ball, targets
 from ttjax.bench.common import report, write_record
 from ttjax.params import Params
 from ttjax.plan_types import PlanStatus
-from ttjax.planner import PlannerConfig, compile_planner
+from ttjax.planner import PlannerConfig, compile_planner, prepare
+from ttjax.players import common
 from ttjax.verify import Outcome, verify_plan
 
 GUNS = {
@@ -85,6 +89,56 @@ def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
     }
 
 
+def _timed_phase(fn, calls: list[tuple]) -> dict:
+    """Compile ``jax.jit(fn)`` for the first call's shapes, then time one call per argument tuple."""
+    start = time.perf_counter()
+    exe = jax.jit(fn).lower(*calls[0]).compile()
+    compile_s = time.perf_counter() - start
+    jax.block_until_ready(exe(*calls[0]))
+    times, outs = [], []
+    for args in calls:
+        start = time.perf_counter()
+        outs.append(jax.block_until_ready(exe(*args)))
+        times.append(time.perf_counter() - start)
+    t = np.array(times) * 1e3
+    return {"compile_s": compile_s, "median_ms": float(np.median(t)), "p90_ms": float(np.percentile(t, 90))}, outs
+
+
+def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
+    """Per-phase times of ``planner.prepare`` for one ball (unbatched), jit-warm, over ``n`` gun balls.
+
+    Each phase is compiled on its own and fed the previous phase's outputs: the prediction (RK4 with the
+    table bounce, ``config.path_dt``), the hitting window, the racket table over the window (BVP (21) and
+    (16)), the IK start (both faces); then the whole ``prepare`` (one program, as the planner runs it).
+    """
+    per_side = {side: _inputs(side, -(-n // len(GUNS)), seed) for side in GUNS}
+    sides = list(GUNS)
+    balls = []
+    for i in range(n):
+        args = per_side[sides[i % 3]]
+        balls.append(tuple(a if isinstance(a, Params) else a[i // 3] for a in args))
+    params = balls[0][7]
+
+    def predict(x, v, w):
+        return ball.predict(x, v, w, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table")
+
+    out = {"balls": n}
+    out["prediction"], preds = _timed_phase(predict, [(b[2], b[3], b[4]) for b in balls])
+    window = lambda pred, q0: common.hitting_window(pred, q0, params)
+    out["window"], windows = _timed_phase(window, [(p, b[0]) for p, b in zip(preds, balls, strict=True)])
+
+    def table(pred, w, goal, t_land, t_lo):
+        return targets.hit_table_window(pred, w, goal, t_land, params, t_lo, config.table_samples)
+
+    calls = [(p, b[4], b[5], b[6], win.t_lo) for p, b, win in zip(preds, balls, windows, strict=True)]
+    out["racket_table"], tables = _timed_phase(table, calls)
+    ik = lambda tab, q0, t_guess, q_rest: common.initial_guess(tab, q0, t_guess, params, comfort=q_rest)
+    calls = [(tab[0], b[0], win.t_guess, b[8]) for tab, b, win in zip(tables, balls, windows, strict=True)]
+    out["ik_start"], _ = _timed_phase(ik, calls)
+    out["prepare"], _ = _timed_phase(lambda *a: prepare(*a, config=config), balls)
+    return out
+
+
 def throughput(player: str, batches: Sequence[int], config: PlannerConfig, repeats: int) -> list[dict]:
     rows = []
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
@@ -144,10 +198,17 @@ def run(
     success_balls: int,
     repeats: int,
     topspin: bool,
+    phase_balls: int = 0,
 ) -> dict:
     config = PlannerConfig()
     record: dict = {"config": repr(config), "players": {}}
     rows = []
+    if phase_balls:
+        record["phases"] = phases(phase_balls, config)
+        write_record("plan", record, out)
+        for name, ph in record["phases"].items():
+            if isinstance(ph, dict):
+                rows.append([f"prepare: {name}", ph["median_ms"], ph["p90_ms"], "-", "-", ph["compile_s"]])
     for player in players:
         entry: dict = {}
         record["players"][player] = entry

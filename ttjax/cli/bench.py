@@ -62,6 +62,7 @@ def bench_plan(
     out: Path = _OUT,
     players: str = typer.Option("focused,defensive", help="Comma-separated players."),
     latency_balls: int = typer.Option(500, help="Balls for the single-ball latency (0 to skip)."),
+    phase_balls: int = typer.Option(50, help="Gun balls for the per-phase times of the preparation (0 to skip)."),
     batches: str = typer.Option("1,100,1000", help="Comma-separated batch sizes for throughput ('' to skip)."),
     success_balls: int = typer.Option(200, help="Balls per gun side for the verified success rate (0 to skip)."),
     repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
@@ -80,6 +81,7 @@ def bench_plan(
         success_balls=success_balls,
         repeats=repeats,
         topspin=topspin,
+        phase_balls=phase_balls,
     )
 
 
