@@ -303,3 +303,49 @@ def test_return_flight_events_agree_with_a_fine_integration():
     # a ball hit backwards never crosses the net
     away = ball.return_flight(pos, v_in, None, jnp.array([0.0, 6.0, 1.0]), jnp.array([0.0, 1.0, 0.0]), DEFAULT)
     assert not bool(away.net.occurred) and not bool(away.legal)
+
+
+def _gun_cases():
+    """The three ball guns of the planner benchmark, each without spin, with topspin and with sidespin."""
+    from ttjax.bench.plan import GUNS
+
+    spins = (jnp.zeros(3), TOPSPIN, jnp.array([0.0, 0.0, 314.0]))  # 3000 rpm about x (top) and z (side)
+    cases = [(p, v, w) for p, v in GUNS.values() for w in spins]
+    return tuple(jnp.array([c[i] for c in cases], dtype=jnp.float64) for i in range(3))
+
+
+def test_planner_fast_prediction_agrees_with_rk4_at_2ms():
+    # The strike planners predict by RK4 every 10 ms with only the table event; the simulator's ball is an
+    # accurate integration of (9): RK4 at 2 ms with the bounce splitting the step. Within 0.5 mm / 0.5 ms.
+    pos, vel, spin = _gun_cases()
+    ref = jax.jit(lambda x, v, w: ball.predict(x, v, w, DEFAULT, dt=0.002, horizon=1.6, integrator="rk4"))(
+        pos, vel, spin
+    )
+    fast = jax.jit(
+        lambda x, v, w: ball.predict(x, v, w, DEFAULT, dt=0.01, horizon=1.6, integrator="rk4", events="table")
+    )(pos, vel, spin)
+    flying = (fast.t[None, :] < ref.floor.time[:, None])[..., None]  # the reference rests on the floor after
+    assert bool(jnp.all(ref.bounced)) and bool(jnp.all(fast.bounced == ref.bounced))
+    assert float(jnp.max(jnp.where(flying, jnp.abs(fast.pos - ref.pos[:, ::5]), 0.0))) < 5e-4
+    assert float(jnp.max(jnp.abs(fast.table.time - ref.table.time))) < 5e-4
+    assert float(jnp.max(jnp.abs(fast.table.pos - ref.table.pos))) < 5e-4
+    # every event at 10 ms: the net crossing too
+    coarse = jax.jit(lambda x, v, w: ball.predict(x, v, w, DEFAULT, dt=0.01, horizon=1.6, integrator="rk4"))(
+        pos, vel, spin
+    )
+    assert bool(jnp.all(coarse.net.occurred == ref.net.occurred)) and bool(jnp.all(ref.net.occurred))
+    assert float(jnp.max(jnp.abs(coarse.net.time - ref.net.time))) < 5e-4
+    assert float(jnp.max(jnp.abs(coarse.net.pos - ref.net.pos))) < 5e-4
+    assert float(jnp.max(jnp.abs(coarse.table.time - fast.table.time))) == 0.0
+
+
+def test_table_only_events_keep_the_path_and_skip_the_others():
+    pos, vel, spin = _gun_cases()
+    every = ball.predict(pos, vel, spin, DEFAULT, dt=0.01, horizon=1.6, integrator="rk4")
+    table = ball.predict(pos, vel, spin, DEFAULT, dt=0.01, horizon=1.6, integrator="rk4", events="table")
+    flying = (every.t[None, :] <= every.floor.time[:, None])[..., None]
+    np.testing.assert_array_equal(jnp.where(flying, table.pos, 0.0), jnp.where(flying, every.pos, 0.0))
+    assert bool(jnp.all(every.floor.occurred)) and not bool(jnp.any(table.floor.occurred | table.net.occurred))
+    assert float(jnp.min(table.pos[:, -1, 2])) < float(DEFAULT.table.floor_z)  # flies through the floor plane
+    with pytest.raises(ValueError, match="events"):
+        ball.predict(GUN_POS, GUN_VEL, events="net")

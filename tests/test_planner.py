@@ -169,3 +169,21 @@ def test_compile_planner_runs_without_recompiling():
     assert bool(out.ok[0])
     with pytest.raises((TypeError, ValueError)):  # a compiled executable refuses other shapes
         planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
+
+
+def test_hitting_window_ends_do_not_depend_on_the_sampling_step():
+    # The window's ends and the guess are located between samples: a 10 ms prediction gives the same
+    # window as a 0.5 ms one of the same flight to a fraction of a millisecond (not to the 10 ms grid).
+    from ttjax.players import common
+
+    for pos, vel in (BALL_A, BALL_B):
+        windows = [
+            common.hitting_window(
+                ball.predict(pos, vel, None, P, dt=dt, horizon=1.6, integrator="rk4", events="table"), Q_CENTRE, P
+            )
+            for dt in (0.01, 0.0005)
+        ]
+        coarse, fine = windows
+        assert bool(coarse.valid) and bool(fine.valid)
+        for name in ("t_lo", "t_hi", "t_guess"):
+            assert abs(float(getattr(coarse, name) - getattr(fine, name))) < 3e-4, name

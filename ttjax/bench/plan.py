@@ -120,7 +120,9 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     params = balls[0][7]
 
     def predict(x, v, w):
-        return ball.predict(x, v, w, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table")
+        return ball.predict(
+            x, v, w, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
+        )
 
     out = {"balls": n}
     out["prediction"], preds = _timed_phase(predict, [(b[2], b[3], b[4]) for b in balls])
