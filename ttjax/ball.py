@@ -82,7 +82,7 @@ def flight_acceleration(vel: jax.Array, spin: jax.Array | None, ball: BallParams
       b̈, (..., 3) m/s².
     """
     spin = _spin_or_zero(spin, vel)
-    gravity = jnp.zeros_like(vel).at[..., 2].set(ball.gravity)
+    gravity = jnp.asarray([0.0, 0.0, 1.0], vel.dtype) * ball.gravity  # broadcast, not a scatter: lighter HLO
     drag = -ball.drag * _norm(vel)[..., None] * vel
     magnus = ball.lift * jnp.cross(spin, vel)
     return gravity + drag + magnus

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import kinematics
+from ttjax.linalg import solve_unpivoted
 from ttjax.params import WAMParams
 
 __all__ = ["IKResult", "solve_ik", "velocity_ik"]
@@ -29,10 +30,14 @@ class IKResult(NamedTuple):
     normal_error: jax.Array
 
 
-def _residual(q, target_pos, target_normal, comfort, weight, face, wam):
-    pos, rot = kinematics.racket_pose(q, wam)
+_NORMAL_WEIGHT = 0.3
+"""Weight of the normal residual n − n_des against 1 m of position error."""
+
+
+def _residual(q, pos, rot, target_pos, target_normal, comfort, weight, face):
+    """The 13 residuals at joints q with racket centre ``pos`` and rotation ``rot``."""
     n = face * kinematics.racket_normal(rot)
-    return jnp.concatenate([pos - target_pos, 0.3 * (n - target_normal), weight * (q - comfort)])
+    return jnp.concatenate([pos - target_pos, _NORMAL_WEIGHT * (n - target_normal), weight * (q - comfort)])
 
 
 def solve_ik(
@@ -61,21 +66,16 @@ def solve_ik(
     wam = WAMParams() if wam is None else wam
     comfort = q_init if comfort is None else comfort
     lo, hi = jnp.asarray(wam.q_min, q_init.dtype), jnp.asarray(wam.q_max, q_init.dtype)
-    f = lambda q: _residual(q, target_pos, target_normal, comfort, comfort_weight, face, wam)
     eye = jnp.eye(q_init.shape[-1], dtype=q_init.dtype)
 
     def body(_, q):
-        # the residual's Jacobian in closed form (the kinematics' analytic position and normal Jacobians,
-        # one forward pass shared by XLA), not by forward mode through the chain: a third of the ops
-        jac = jnp.concatenate(
-            [
-                kinematics.racket_jacobian(q, wam),
-                0.3 * face * kinematics.normal_jacobian(q, wam),
-                comfort_weight * eye,
-            ]
-        )
+        # residual and Jacobian from one forward pass, the Jacobian in closed form (the kinematics' analytic
+        # position and normal Jacobians) rather than by forward mode through the chain: a third of the ops
+        pos, rot, jac_pos, jac_normal = kinematics.racket_pose_jacobians(q, wam)
+        r = _residual(q, pos, rot, target_pos, target_normal, comfort, comfort_weight, face)
+        jac = jnp.concatenate([jac_pos, _NORMAL_WEIGHT * face * jac_normal, comfort_weight * eye])
         h = jac.T @ jac + damping * eye
-        return jnp.clip(q - jnp.linalg.solve(h, jac.T @ f(q)), lo, hi)
+        return jnp.clip(q - solve_unpivoted(h, jac.T @ r), lo, hi)  # h is SPD
 
     q = jax.lax.fori_loop(0, iterations, body, jnp.clip(q_init, lo, hi))
     pos, rot = kinematics.racket_pose(q, wam)
@@ -89,4 +89,4 @@ def velocity_ik(q: jax.Array, racket_vel: jax.Array, wam: WAMParams | None = Non
     The damped pseudo-inverse Jᵀ(JJᵀ + λI)⁻¹ of the 3×7 position Jacobian: the minimum-norm solution.
     """
     jac = kinematics.racket_jacobian(q, wam)
-    return jac.T @ jnp.linalg.solve(jac @ jac.T + damping * jnp.eye(3, dtype=q.dtype), racket_vel)
+    return jac.T @ solve_unpivoted(jac @ jac.T + damping * jnp.eye(3, dtype=q.dtype), racket_vel)  # SPD

@@ -34,6 +34,7 @@ __all__ = [
     "racket_state",
     "racket_jacobian",
     "normal_jacobian",
+    "racket_pose_jacobians",
 ]
 
 Array = jax.Array
@@ -162,6 +163,12 @@ def _jacobians(q: Array, wam: WAMParams | None) -> tuple[Array, Array, Array, Ar
     jac_pos = jnp.cross(axes, pos[..., None, :] - origins)
     jac_normal = jnp.cross(axes, jnp.broadcast_to(racket_normal(rot)[..., None, :], axes.shape))
     return pos, rot, jnp.swapaxes(jac_pos, -1, -2), jnp.swapaxes(jac_normal, -1, -2)
+
+
+def racket_pose_jacobians(q: Array, wam: WAMParams | None = None) -> tuple[Array, Array, Array, Array]:
+    """Racket centre (..., 3), rotation (..., 3, 3), position Jacobian (..., 3, 7) and normal Jacobian
+    (..., 3, 7) from one forward pass (for iterative solvers that need all four, e.g. ``ttjax.ik``)."""
+    return _jacobians(_as_joints(q), wam)
 
 
 def racket_jacobian(q: Array, wam: WAMParams | None = None) -> Array:

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import ball as ballmod
+from ttjax.linalg import solve_unpivoted
 from ttjax.params import Params
 
 __all__ = ["HitTable", "outgoing_velocity", "hit_table", "hit_table_window", "interpolate", "default_goal"]
@@ -35,19 +36,6 @@ def _fly_for(pos, vel, spin, params: Params, duration, steps: int):
         return ballmod.step_rk4(state[0], state[1], spin, dt, params.ball)
 
     return jax.lax.fori_loop(0, steps, body, (pos, vel))[0]
-
-
-def _solve3(a: jax.Array, b: jax.Array) -> jax.Array:
-    """x with a x = b for batches of 3×3 systems, a (..., 3, 3), b (..., 3), by cofactors (Cramer's rule).
-
-    Elementwise, so XLA fuses it (a batched LU is a library call per batch on the CPU); the Jacobians of
-    (21) are ≈ t_land·I, far from singular.
-    """
-    c0 = jnp.cross(a[..., 1, :], a[..., 2, :])
-    c1 = jnp.cross(a[..., 2, :], a[..., 0, :])
-    c2 = jnp.cross(a[..., 0, :], a[..., 1, :])
-    det = jnp.sum(a[..., 0, :] * c0, axis=-1)
-    return (c0 * b[..., :1] + c1 * b[..., 1:2] + c2 * b[..., 2:]) / det[..., None]
 
 
 def outgoing_velocity(
@@ -96,12 +84,12 @@ def outgoing_velocity(
         tangent = lambda e: jax.jvp(lambda v: land(v, coarse_steps), (o_,), (jnp.broadcast_to(e, o_.shape),))
         r, cols = jax.vmap(tangent)(eye)
         jac = jnp.moveaxis(cols, 0, -1)  # (..., 3 residual, 3 velocity)
-        return o_ - _solve3(jac, r[0]), jac
+        return o_ - solve_unpivoted(jac, r[0]), jac
 
     # rolled loops: one traced copy of each stage keeps the compile short
     jac = t_land[..., None, None] * eye  # the drag-free Jacobian, used if newton_steps = 0
     o, jac = jax.lax.fori_loop(0, newton_steps, newton, (o, jnp.broadcast_to(jac, o.shape + (3,))))
-    o = jax.lax.fori_loop(0, chord_steps, lambda _, o_: o_ - _solve3(jac, land(o_, flight_steps)), o)
+    o = jax.lax.fori_loop(0, chord_steps, lambda _, o_: o_ - solve_unpivoted(jac, land(o_, flight_steps)), o)
     return o
 
 
