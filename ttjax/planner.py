@@ -139,6 +139,10 @@ def prepare(
 ) -> Prepared:
     """Steps 1–4 of the pipeline for one ball: prediction, hitting window, desired racket quantities, x₀.
 
+    The prediction is RK4 of (9) on the ``config.path_dt`` grid with the table bounce (10–13) inside the
+    step; the racket table (21, 16) is solved on ``config.table_samples`` samples from the window's start
+    and ``t_hi`` is cut to the solved span; the IK start (64) solves both racket faces in one batch.
+
     Non-finite inputs are replaced by harmless values and flagged (``valid`` False), so nothing downstream
     sees a NaN.
     """

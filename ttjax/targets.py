@@ -3,8 +3,11 @@
 For every sample of the predicted incoming path the Focused Player needs the outgoing velocity that lands
 the ball at the goal b_goal after T_land — the boundary value problem (21) — and from it, by the inverted
 racket contact model (16), the racket velocity v_des and normal n_des that produce it. They are computed
-once per plan on the whole path (every 2 ms) and interpolated in the hitting time T during optimisation,
-with a C¹ (Catmull–Rom) spline so that Newton steps see a continuous derivative in T.
+once per plan on the samples of the predicted path (every 10 ms in the planner; ``hit_table_window``: only
+over the hitting window, the only times the solver reads) and interpolated in the hitting time T during
+optimisation, with a C¹ (Catmull–Rom) spline so that Newton steps see a continuous derivative in T. The BVP
+is solved for all samples at once, elementwise: Newton steps on a coarse flight with its forward-mode 3×3
+Jacobian from the drag-free closed form, then chord steps on the accurate flight (``outgoing_velocity``).
 """
 
 from __future__ import annotations
