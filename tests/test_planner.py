@@ -47,7 +47,8 @@ def test_solved_focused_plan_meets_the_racket_constraints(focused_batch):
     pos, vel, pl = focused_batch
     goal = targets.default_goal(P)
     for i in (0, 3):
-        pred = ball.predict(pos[i], vel[i], None, P, horizon=1.6)
+        # the planner predicts an accurate integration of (9) (RK4), so check against one (RK4 at 2 ms)
+        pred = ball.predict(pos[i], vel[i], None, P, horizon=1.6, integrator="rk4")
         T = pl.T[i]
         k = int(jnp.round(T / 0.002))
         b = pred.pos[k] + (T - pred.t[k]) * pred.vel[k]
