@@ -56,6 +56,12 @@ class PlannerConfig:
       limit_tolerance: violation allowed by the dense check, as a fraction of each limit (positions: rad).
       defensive_iterations: iteration budget of the Defensive Player, whose landing constraints through the
         return flight need about twice the Focused Player's iterations (measured: 50–150 vs 25–50).
+      focused_hessian, defensive_hessian: the solver's curvature per player (``solve.SolverConfig.hessian``):
+        "exact" or "structured" (exact effort Hessian, Gauss–Newton penalties, secant constraint curvature).
+        Measured on a 2-core CPU (float64, 30 gun balls): the Focused Player's structured iteration costs
+        84 µs against 245 µs exact but needs twice the iterations (median 37 vs 19), so exact is its default;
+        the Defensive Player's exact Hessian differentiates the return flight twice (≈ 5 ms an iteration
+        against ≈ 0.8 ms), so structured is its default.
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget). Tolerance 1e-4: 0.1 mm on the racket position,
         1 mm/s on its velocity, 1e-4 of a limit — far inside what the ball can tell apart.
     """
@@ -72,6 +78,8 @@ class PlannerConfig:
         default_factory=lambda: solve.SolverConfig(max_iterations=80, grad_tol=1e-4, feasibility_tol=1e-4)
     )
     defensive_iterations: int = 150
+    focused_hessian: str = "exact"
+    defensive_hessian: str = "structured"
 
 
 _PROBLEMS = {
@@ -198,9 +206,11 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
     _check_player(player, optimising=True)
     problem = prep.problem
     objective, residuals, eq, ineq = _PROBLEMS[player]
-    solver_config = config.solver
+    solver_config = dataclasses.replace(config.solver, hessian=config.focused_hessian)
     if player == "defensive":
-        solver_config = dataclasses.replace(solver_config, max_iterations=config.defensive_iterations)
+        solver_config = dataclasses.replace(
+            config.solver, max_iterations=config.defensive_iterations, hessian=config.defensive_hessian
+        )
     sol = solve.solve(
         objective,
         prep.x0,

@@ -404,8 +404,11 @@ def _separable_limit_terms_jvp(include_return, primals, tangents):
                 continue
             unit = [jnp.zeros_like(a) for a in args]
             unit[k] = jnp.ones_like(args[k])
-            tj = (tuple(unit), tuple(jnp.zeros_like(a) for a in scalar)) if group == 0 else (
-                tuple(jnp.zeros_like(a) for a in joint), tuple(unit))
+            tj = (
+                (tuple(unit), tuple(jnp.zeros_like(a) for a in scalar))
+                if group == 0
+                else (tuple(jnp.zeros_like(a) for a in joint), tuple(unit))
+            )
             _, partial_k = jax.jvp(f, (joint, scalar), tj)
             d_out = d_out + partial_k * d  # (K, n) ⊙ (n,) per joint, or ⊙ () for a duration
     return out, d_out
@@ -414,9 +417,7 @@ def _separable_limit_terms_jvp(include_return, primals, tangents):
 _separable_limit_terms.defjvp(_separable_limit_terms_jvp, symbolic_zeros=True)
 
 
-def strike_limit_terms(
-    q0, qd0, qf, qdf, T, q_rest, T_rest, wam: WAMParams, include_return: bool = True
-) -> jax.Array:
+def strike_limit_terms(q0, qd0, qf, qdf, T, q_rest, T_rest, wam: WAMParams, include_return: bool = True) -> jax.Array:
     """Limit terms of the strike (and the return) as fractions of the limits, (4 or 8, n), ≤ 0 when met.
 
     Rows: q_min − min q, max q − q_max (rad), (max |q̇| − q̇_max)/q̇_max, (max |q̈| − q̈_max)/q̈_max for the
@@ -426,8 +427,17 @@ def strike_limit_terms(
     """
     dtype = jnp.result_type(qf, float)
     vec = lambda a: jnp.asarray(a, dtype)
-    joint = (vec(q0), vec(qd0), vec(qf), vec(qdf), vec(q_rest), vec(wam.q_min), vec(wam.q_max), vec(wam.qd_max),
-             vec(wam.qdd_max))
+    joint = (
+        vec(q0),
+        vec(qd0),
+        vec(qf),
+        vec(qdf),
+        vec(q_rest),
+        vec(wam.q_min),
+        vec(wam.q_max),
+        vec(wam.qd_max),
+        vec(wam.qdd_max),
+    )
     return _separable_limit_terms(joint, (vec(T), vec(T_rest)), include_return)
 
 

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from collections.abc import Sequence
@@ -68,11 +69,12 @@ def _inputs(side: str, n: int, seed: int, spin=None, params=None):
 
 
 def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
+    """Single-ball CPU/GPU time of the AOT-compiled planner (jit-warm), with iteration and status counts."""
     planner = compile_planner(
         1, player=player, config=config, dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     )
     sides = list(GUNS)
-    times, iters = [], []
+    times, iters, status = [], [], []
     for i in range(n):
         args = _inputs(sides[i % 3], 1, seed + i)
         jax.block_until_ready(args)
@@ -80,12 +82,18 @@ def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
         out = jax.block_until_ready(planner(*args))
         times.append(time.perf_counter() - start)
         iters.append(int(out.iterations[0]))
+        status.append(int(out.status[0]))
     t = np.array(times)
+    edges = [0, 10, 20, 40, 80, 160, 10**6]
+    hist, _ = np.histogram(iters, bins=edges)
     return {
         "n": n,
         "median_ms": float(np.median(t) * 1e3),
         "p90_ms": float(np.percentile(t, 90) * 1e3),
         "mean_iterations": float(np.mean(iters)),
+        "median_iterations": float(np.median(iters)),
+        "iteration_histogram": {f"{a}-{b - 1}": int(h) for a, b, h in zip(edges[:-1], edges[1:], hist, strict=True)},
+        "status_counts": {PlanStatus(k).name.lower(): int(np.sum(np.array(status) == k)) for k in PlanStatus},
     }
 
 
@@ -201,6 +209,7 @@ def run(
     repeats: int,
     topspin: bool,
     phase_balls: int = 0,
+    hessians: Sequence[str] = ("default",),
 ) -> dict:
     config = PlannerConfig()
     record: dict = {"config": repr(config), "players": {}}
@@ -211,27 +220,33 @@ def run(
         for name, ph in record["phases"].items():
             if isinstance(ph, dict):
                 rows.append([f"prepare: {name}", ph["median_ms"], ph["p90_ms"], "-", "-", ph["compile_s"]])
-    for player in players:
+    runs = [(p, h) for p in players for h in hessians]
+    for player, hessian in runs:
         entry: dict = {}
-        record["players"][player] = entry
+        if hessian == "default":
+            label, cfg = player, config
+        else:
+            label = f"{player}/{hessian}"
+            cfg = dataclasses.replace(config, focused_hessian=hessian, defensive_hessian=hessian)
+        record["players"][label] = entry
         # The record is rewritten after every section, so a run cut short keeps what it measured.
         if latency_balls:
-            entry["latency"] = latency(player, latency_balls, config)
+            entry["latency"] = latency(player, latency_balls, cfg)
             write_record("plan", record, out)
         if batches:
-            entry["throughput"] = throughput(player, batches, config, repeats)
+            entry["throughput"] = throughput(player, batches, cfg, repeats)
             write_record("plan", record, out)
         if success_balls:
-            entry["success"] = success(player, success_balls, config)
+            entry["success"] = success(player, success_balls, cfg)
             write_record("plan", record, out)
             if topspin:
-                entry["success_topspin"] = success(player, success_balls, config, spin=TOPSPIN)
+                entry["success_topspin"] = success(player, success_balls, cfg, spin=TOPSPIN)
                 write_record("plan", record, out)
         lat = entry.get("latency", {})
         for tp in entry.get("throughput", [{}]):
             rows.append(
                 [
-                    player,
+                    label,
                     lat.get("median_ms", "-"),
                     lat.get("p90_ms", "-"),
                     tp.get("batch", "-"),
@@ -243,7 +258,7 @@ def run(
             for side, s in entry.get(key, {}).items():
                 rows.append(
                     [
-                        player,
+                        label,
                         key,
                         side,
                         f"{s['returned']}/{s['valid']}",

@@ -68,8 +68,17 @@ def bench_plan(
     repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
     topspin: bool = typer.Option(True, "--topspin/--no-topspin", help="Also measure success with 3000 rpm topspin."),
     x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 or float32."),
+    hessian: str = typer.Option(
+        "default", help="Comma-separated solver curvatures to compare: default, structured, exact."
+    ),
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
+    hessians = [h for h in hessian.split(",") if h]
+    bad = [h for h in hessians if h not in ("default", "structured", "exact")]
+    if bad:
+        raise typer.BadParameter(
+            f"unknown curvature {bad[0]!r} (expected default, structured or exact)", param_hint="--hessian"
+        )
     configure_jax(x64)
     from ttjax.bench import plan
 
@@ -82,6 +91,7 @@ def bench_plan(
         repeats=repeats,
         topspin=topspin,
         phase_balls=phase_balls,
+        hessians=hessians,
     )
 
 
