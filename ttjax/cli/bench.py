@@ -62,13 +62,23 @@ def bench_plan(
     out: Path = _OUT,
     players: str = typer.Option("focused,defensive", help="Comma-separated players."),
     latency_balls: int = typer.Option(500, help="Balls for the single-ball latency (0 to skip)."),
+    phase_balls: int = typer.Option(50, help="Gun balls for the per-phase times of the preparation (0 to skip)."),
     batches: str = typer.Option("1,100,1000", help="Comma-separated batch sizes for throughput ('' to skip)."),
     success_balls: int = typer.Option(200, help="Balls per gun side for the verified success rate (0 to skip)."),
     repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
     topspin: bool = typer.Option(True, "--topspin/--no-topspin", help="Also measure success with 3000 rpm topspin."),
     x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 or float32."),
+    hessian: str = typer.Option(
+        "default", help="Comma-separated solver curvatures to compare: default, structured, exact."
+    ),
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
+    hessians = [h for h in hessian.split(",") if h]
+    bad = [h for h in hessians if h not in ("default", "structured", "exact")]
+    if bad:
+        raise typer.BadParameter(
+            f"unknown curvature {bad[0]!r} (expected default, structured or exact)", param_hint="--hessian"
+        )
     configure_jax(x64)
     from ttjax.bench import plan
 
@@ -80,6 +90,8 @@ def bench_plan(
         success_balls=success_balls,
         repeats=repeats,
         topspin=topspin,
+        phase_balls=phase_balls,
+        hessians=hessians,
     )
 
 
