@@ -57,6 +57,29 @@ def recorded(simulator, launches):
 MAX_REL_SE = {"C_D": 0.01, "eps_t": 0.002, "mu_t": 0.01, "eps_r": 0.002, "kappa": 0.2}
 
 
+def test_racket_track_is_the_simulators_racket_at_60hz(recorded):
+    """At 60 Hz the racket model between frames is the executed movement at every tick, also across the
+    strike's end at the hit (the join the recorded ``t_piece`` locates); plain Hermite there is not."""
+    from ttjax.kinematics import racket_state
+
+    trials, truth = recorded
+    trace = truth["trace"]
+    _, _, n_ticks = cal.tick_grid(trials.t, 0.002, np.asarray(trials.lengths))
+    true_vel = np.asarray(racket_state(trace.q, trace.qd, TRUTH.wam).vel)
+
+    def worst(tr):
+        track = cal.racket_track(tr, TRUTH, 0.002, n_ticks)
+        errs = []
+        for i in range(N_TRIALS):
+            m = np.flatnonzero(track.valid[i])
+            errs.append(np.abs(track.vel[i, m] - true_vel[truth["tick0"][i] + m, i]).max())
+        return max(errs)
+
+    assert worst(trials) < 1e-9
+    plain = dataclasses.replace(trials, extra={k: v for k, v in trials.extra.items() if k != cal.JOINT_PIECE})
+    assert worst(plain) > 1e-3
+
+
 def test_recovers_hidden_parameters_within_3_se(recorded):
     trials, truth = recorded
     res = cal.calibrate(trials)

@@ -93,6 +93,21 @@ class Plan(NamedTuple):
             return self
         return self._replace(t_start=jnp.zeros_like(self.T))
 
+    def piece_start(self, t: jax.Array) -> jax.Array:
+        """Start (s since the plan began) of the piece of ``evaluate`` that time t lies in: 0 (the hold, or the
+        strike where there is none), t_start (the strike), T (the return) or T + T_rest (the rest).
+
+        Between consecutive starts the joint path is one cubic; at each start q and q̇ are continuous and q̈
+        jumps (e.g. at the hit T, from the strike's to the return's). Broadcasts like ``evaluate``, without
+        the joint axis.
+        """
+        t = jnp.asarray(t)
+        start = jnp.zeros(jnp.broadcast_shapes(t.shape, jnp.shape(self.T)), jnp.result_type(t, self.T))
+        if self.t_start is not None:
+            start = jnp.where(t >= self.t_start, self.t_start, start)
+        start = jnp.where(t > self.T, self.T, start)
+        return jnp.where(t > self.T + self.T_rest, self.T + self.T_rest, start)
+
     def segments(self) -> tuple[trajectory.Cubic, trajectory.Cubic]:
         """The strike cubic (its own time from t_start, duration T − t_start) and the return cubic."""
         T = self.T if self.t_start is None else self.T - self.t_start

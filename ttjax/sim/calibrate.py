@@ -20,9 +20,10 @@ forward model of a trial *is* the simulator's ball:
   identifiability flags of ``ttjax.sysid`` (the solver is shared: the forward model is its static argument).
 
 On data made by the simulator (:func:`record_trials`) the rollout model has no discretisation error, so
-its estimates are unbiased up to the noise and the racket interpolation between camera frames (exact where
-the joint path is one cubic over a frame interval; the strike's end at the hit is not, see
-:func:`racket_track`), while the direct fit's RK4 model at 60 Hz differs from the simulator's stepping.
+its estimates are unbiased up to the noise: the racket interpolation between camera frames is exact where
+the joint path is one cubic over a frame interval, and across a join of its pieces (the strike's end at the
+hit) where the trials locate it (``t_piece``, see :func:`racket_track`), while the direct fit's RK4 model at
+60 Hz differs from the simulator's stepping.
 
 Typical use::
 
@@ -49,6 +50,7 @@ from ttjax.params import Params
 
 __all__ = [
     "DEFAULT_ESTIMATE",
+    "JOINT_PIECE",
     "SYMBOLS",
     "RacketTrack",
     "RolloutData",
@@ -77,6 +79,9 @@ TICK_BUCKET = 64
 _RACKET_COLUMNS = ("rx", "ry", "rz", "rvx", "rvy", "rvz", "rnx", "rny", "rnz")
 _JOINTS = tuple(f"q{i}" for i in range(1, 8))
 _JOINT_SPEEDS = tuple(f"qd{i}" for i in range(1, 8))
+JOINT_PIECE = "t_piece"
+"""Extra column: time since the joint path entered its current cubic piece at the sample, s (the recorder
+writes ``ttjax.sim.Trace.piece_start``); where recorded, :func:`racket_track` interpolates across a join."""
 _RACKET_SOURCES = ("auto", "joints", "pose", "none")
 
 
@@ -150,14 +155,46 @@ def _hermite_at(t_s, p, v, t_q):
     inside = (t_q >= t_s[0] - 1e-9) & (t_q <= t_s[-1] + 1e-9) & (m >= 2)
     if m < 2:
         return np.repeat(p[:1], len(t_q), 0), np.repeat(v[:1], len(t_q), 0), inside
+    val, der = _hermite_piece(t_s, p, v, j, t_q, clip=True)
+    return val, der, inside
+
+
+def _piecewise_hermite_at(t_s, p, v, age, t_q):
+    """``_hermite_at`` for a path that is one cubic between joins where q̈ jumps, ``age`` (M,) the time since
+    the piece of each sample began. In an interval with a join inside, the queries up to the join follow
+    the previous interval's cubic and those after it the next interval's (exact where those intervals hold
+    no join); where they do, or at the span's ends, the interval's own cubic stays."""
+    val, der, inside = _hermite_at(t_s, p, v, t_q)
+    m = len(t_s)
+    if m < 3:
+        return val, der, inside
+    eps = 1e-9
+    join = t_s[1:] - age[1:]  # the last join at or before each sample from the second on
+    split = (join > t_s[:-1] + eps) & (join < t_s[1:] - eps)  # a join inside interval j
+    clean = ~split & (age[1:] >= np.diff(t_s) - eps)  # interval j is one piece (exact Hermite)
+    j = np.clip(np.searchsorted(t_s, t_q, side="right") - 1, 0, m - 2)
+    use = split[j] & inside
+    early = use & (t_q <= join[j]) & (j >= 1) & clean[np.maximum(j - 1, 0)]
+    late = use & (t_q > join[j]) & (j <= m - 3) & clean[np.minimum(j + 1, m - 2)]
+    for sel, nb in ((early, j - 1), (late, j + 1)):
+        if np.any(sel):
+            val[sel], der[sel] = _hermite_piece(t_s, p, v, nb[sel], t_q[sel])
+    return val, der, inside
+
+
+def _hermite_piece(t_s, p, v, j, t_q, clip=False):
+    """The cubic Hermite of interval j (K,) of samples (t_s, p, v) at t_q (K,): value and derivative (K, D);
+    extrapolated outside the interval, or (``clip``) held at its ends."""
     h = (t_s[j + 1] - t_s[j])[:, None]
-    u = np.clip((t_q - t_s[j])[:, None] / h, 0.0, 1.0)
-    u = np.where(u < 1e-9, 0.0, np.where(u > 1 - 1e-9, 1.0, u))
+    u = (t_q - t_s[j])[:, None] / h
+    if clip:
+        u = np.clip(u, 0.0, 1.0)
+        u = np.where(u < 1e-9, 0.0, np.where(u > 1 - 1e-9, 1.0, u))
     p0, p1, v0, v1 = p[j], p[j + 1], v[j], v[j + 1]
     u2, u3 = u * u, u * u * u
     val = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * h * v0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * h * v1
     der = (6 * u2 - 6 * u) * (p0 - p1) / h + (3 * u2 - 4 * u + 1) * v0 + (3 * u2 - 2 * u) * v1
-    return val, der, inside
+    return val, der
 
 
 def _linear_at(t_s, p, t_q):
@@ -183,8 +220,11 @@ def racket_track(trials, params: Params, dt: float, n_ticks: int, source: str = 
 
     ``source`` "joints": q1..q7 (and q̇ from qd1..qd7, else finite differences) interpolated by cubic
     Hermite splines, then ``ttjax.kinematics.racket_state``: exact where the joint path is one cubic over a
-    sample interval (the strike and the return of ``ttjax.trajectory``; the interval containing the strike's
-    end is not). "pose": the racket centre by Hermite with its velocity, the normal by a normalised linear
+    sample interval (the strike and the return of ``ttjax.trajectory``). An interval holding a join of two
+    pieces (q̈ jumps there, e.g. the strike's end at the hit, where the racket meets the ball) is not one
+    cubic; where the trials carry ``t_piece`` (:data:`JOINT_PIECE`, as :func:`record_trials` writes) the
+    interval follows the previous interval's cubic up to the join and the next one's after it, exact where
+    those are single pieces. "pose": the racket centre by Hermite with its velocity, the normal by a normalised linear
     blend. "auto": joints if recorded, else the pose. Outside the recorded span the track holds its ends and
     is not valid. Returns a batched :class:`RacketTrack` (n, n_ticks + 1, …) of numpy arrays.
     """
@@ -211,6 +251,9 @@ def racket_track(trials, params: Params, dt: float, n_ticks: int, source: str = 
         q, rec = cols(_JOINTS), rec_of(_JOINTS)
         have_qd = all(c in ex for c in _JOINT_SPEEDS)
         qd = cols(_JOINT_SPEEDS) if have_qd else None
+        have_age = JOINT_PIECE in ex
+        age = np.asarray(ex[JOINT_PIECE], float) if have_age else None
+        age_rec = np.asarray(exm[JOINT_PIECE], bool) if have_age else None
         q_t = np.zeros((n, n_ticks + 1, 7))
         qd_t = np.zeros((n, n_ticks + 1, 7))
         for i in range(n):
@@ -222,7 +265,10 @@ def racket_track(trials, params: Params, dt: float, n_ticks: int, source: str = 
                 continue
             qi = q[i, r]
             qdi = qd[i, r] if have_qd else (np.gradient(qi, ts, axis=0) if len(ts) > 1 else np.zeros_like(qi))
-            q_t[i], qd_t[i], valid[i] = _hermite_at(ts, qi, qdi, ticks[i])
+            if have_qd and have_age and np.all(age_rec[i, r]):
+                q_t[i], qd_t[i], valid[i] = _piecewise_hermite_at(ts, qi, qdi, age[i, r], ticks[i])
+            else:
+                q_t[i], qd_t[i], valid[i] = _hermite_at(ts, qi, qdi, ticks[i])
         from ttjax.kinematics import racket_state
 
         st = racket_state(jnp.asarray(q_t), jnp.asarray(qd_t), params.wam)
@@ -517,7 +563,8 @@ def record_trials(
     ``start`` s after the launch until ``after_hit`` s after the racket impact (or the end of the rollout),
     and never after the ball reached the floor. Gaussian ``noise`` (m) per coordinate; a fraction
     ``outliers`` of the frames (never the first) displaced by 0.1–0.5 m. Each frame carries the racket
-    (rx..rz, rvx..rvz, rnx..rnz from ``ttjax.kinematics.racket_state``) and the joints (q1..q7, qd1..qd7),
+    (rx..rz, rvx..rvz, rnx..rnz from ``ttjax.kinematics.racket_state``), the joints (q1..q7, qd1..qd7) and
+    ``t_piece`` (time since the joint path's current cubic piece began, ``ttjax.sim.Trace.piece_start``),
     noise-free. Times start at 0 at each trial's first frame.
 
     Args:
@@ -544,7 +591,7 @@ def record_trials(
         trace.q, trace.qd, conds.sim.wam
     )
     rpos, rvel, rnorm = np.asarray(rs.pos), np.asarray(rs.vel), np.asarray(rs.normal)
-    q, qd = np.asarray(trace.q), np.asarray(trace.qd)
+    q, qd, piece = np.asarray(trace.q), np.asarray(trace.qd), np.asarray(trace.piece_start)
     n_ticks, n = ball_pos.shape[:2]
     ticks = np.arange(n_ticks)
     t_end = (ticks + 1) * cfg.dt
@@ -574,6 +621,7 @@ def record_trials(
         ex |= {c: rnorm[keep, i, j] for j, c in enumerate(_RACKET_COLUMNS[6:])}
         ex |= {c: q[keep, i, j] for j, c in enumerate(_JOINTS)}
         ex |= {c: qd[keep, i, j] for j, c in enumerate(_JOINT_SPEEDS)}
+        ex[JOINT_PIECE] = t_end[keep] - piece[keep, i]
         t0 = t_end[keep[0]]
         times.append(t_end[keep] - t0)
         positions.append(obs)

@@ -74,6 +74,7 @@ __all__ = [
     "simulate",
     "make_simulator",
     "control_torque",
+    "piece_start",
 ]
 
 
@@ -281,6 +282,13 @@ def desired(state: State, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array
         jnp.where(keep, qd, 0.0),
         jnp.where(keep, qdd, 0.0),
     )
+
+
+def piece_start(state: State, dt: float) -> jax.Array:
+    """When the desired joint path entered the cubic piece it follows at the end of the last tick (absolute
+    time, s): the current plan's start or one of its pieces (``Plan.piece_start``), 0 before the first plan."""
+    t = state.tick * dt - state.plan_start
+    return jnp.where(state.has_plan, state.plan_start + state.plan.piece_start(t), 0.0)
 
 
 def control_torque(env: SimEnv, data, q_d, qd_d, qdd_d, kp: float, kd: float, torque_max) -> jax.Array:
@@ -571,7 +579,10 @@ def result(state: State, cond: Conditions) -> TrialResult:
 
 
 class Trace(NamedTuple):
-    """Per-tick samples of a rollout (``record=True``): ball position, arm q, racket position, (T, B, ...)."""
+    """Per-tick samples of a rollout (``record=True``) at each tick's end, (T, B, ...): ball position and
+    velocity, arm q, q̇, τ, racket position, and ``piece_start``, s: when the desired joint path entered the
+    cubic piece it follows at the tick's end (the current plan's acceptance, or its hold, strike, return or
+    rest, ``Plan.piece_start``; 0 before the first plan), where its acceleration jumps."""
 
     ball_pos: jax.Array
     ball_vel: jax.Array
@@ -579,6 +590,7 @@ class Trace(NamedTuple):
     qd: jax.Array
     tau: jax.Array
     racket_pos: jax.Array
+    piece_start: jax.Array
 
 
 def rollout(
@@ -598,7 +610,15 @@ def rollout(
         states = _estimator_batch(states, conds, cfg)
         trace = None
         if record:
-            trace = Trace(states.flight.pos, states.flight.vel, states.q, states.qd, states.tau, states.racket.pos)
+            trace = Trace(
+                states.flight.pos,
+                states.flight.vel,
+                states.q,
+                states.qd,
+                states.tau,
+                states.racket.pos,
+                piece_start(states, cfg.dt),
+            )
         return states, trace
 
     states, trace = jax.lax.scan(body, states, None, length=n_ticks)
