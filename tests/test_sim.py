@@ -221,7 +221,12 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     return res, plan0, ver0, ver_acc, k_ask * cfg.dt
 
 
-@pytest.fixture(scope="module", params=AGREE_PLAYERS)
+# The Focused Player agreed with the planner before the fix too (it converges and hits early), so its
+# compiled loop (≈ 100 s on a 2-core CPU) runs with the slow tests; the two players that disagreed run here.
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param("focused", marks=pytest.mark.slow), "defensive", "vhp@-0.6"],
+)
 def loop_vs_planner(request):
     """One compiled closed loop per player on three balls of seed 7 (for the defensive player a
     MAX_ITERATIONS, an INFEASIBLE and a CONVERGED first plan; for the VHP three feasible ones, one of them

@@ -145,7 +145,7 @@ def with_rest_posture(
     """
 
     def one(pl: Plan, x, v, w):
-        pred = ballmod.predict(x, v, w, params, horizon=horizon)
+        pred = ballmod.predict(x, v, w, params, horizon=horizon, integrator="rk4")
         point, valid = path_point(pred, params, y_plane)
         q_rest, status = rest_posture(pl.q_f, jnp.where(valid, point, jnp.nan), params, config=config)
         ret = trajectory.cubic(pl.q_f, pl.qd_f, q_rest, jnp.zeros_like(q_rest), pl.T_rest)

@@ -4,7 +4,8 @@ No optimisation: the hitting point is where the predicted ball path, after its l
 court, crosses the plane y = y_VHP; the rest follows in closed form.
 
 1. crossing time T and hitting point b(T): first downstream crossing of y = y_VHP after the bounce, linearly
-   interpolated inside the 2 ms prediction step (the ball's y velocity is nearly constant over a step);
+   interpolated inside the 2 ms prediction step (RK4, as the simulator flies the ball; the ball's y
+   velocity is nearly constant over a step);
 2. desired outgoing velocity o from the landing goal: the boundary value problem of [M11] (2–3), solved by
    Newton's method (``targets.outgoing_velocity``, the same BVP as [K18] (21));
 3. racket normal and velocity from the inverse racket model: the spin-aware inverse of [K18] (16)
@@ -276,7 +277,7 @@ def plan_one_vhp(
     y_vhp = jnp.where(y_ok, y_vhp, Y_VHP)
     inputs_ok = ok_p & ok_v & ok_s & ok_r & ok_q & ok_qd & ok_g & t_land_ok & y_ok
 
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon)
+    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
     cross = plane_crossing(pred, y_vhp, params)
     _, v_des, n_des = racket_targets(cross.pos, cross.vel, spin, goal, t_land, params, vhp.model)
     v_des, ok_vd = _finite(v_des, jnp.zeros(3, dtype))

@@ -91,7 +91,7 @@ def plane_player(
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params: Params, *, y_plane: float = -0.5
 ) -> Plan:
     """Virtual hitting plane player ([M11] §IV; [K18] §6.1) from ttjax's building blocks; see module doc."""
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2)
+    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2, integrator="rk4")
     y = pred.pos[:, 1]
     after_bounce = pred.t > ballmod.strike_after(pred)
     cross = after_bounce[:-1] & (y[:-1] < y_plane) & (y[1:] >= y_plane)
