@@ -25,7 +25,7 @@ def _balls_and_points(pos, vel):
 
     def one(x, v):
         x, v = (a[-1] for a in ball.predict(x, v, None, P, horizon=0.2)[1:3])
-        return x, v, vhp.plane_crossing(ball.predict(x, v, None, P, horizon=1.6), vhp.Y_VHP, P).pos
+        return x, v, vhp.plane_crossing(ball.predict(x, v, None, P, horizon=1.6, integrator="rk4"), vhp.Y_VHP, P).pos
 
     return jax.vmap(one)(pos, vel)
 

@@ -46,7 +46,7 @@ def _reference(pos, vel):
     """2 ms prediction, its plane crossing and the racket targets there, for two balls."""
 
     def one(x, v):
-        pred = ball.predict(x, v, None, P, horizon=1.6)
+        pred = ball.predict(x, v, None, P, horizon=1.6, integrator="rk4")  # as the VHP predicts
         cross = vhp.plane_crossing(pred, Y, P)
         _, v_des, n_des = vhp.racket_targets(cross.pos, cross.vel, jnp.zeros(3), targets.default_goal(P), 0.6, P)
         fine = ball.predict(x, v, None, P, dt=5e-4, horizon=1.6, integrator="rk4")
@@ -73,7 +73,7 @@ def test_hitting_time_is_the_plane_crossing_time(batch, reference):
         y0, y1 = float(path_y[i, k]), float(path_y[i, k + 1])
         assert y0 < Y <= y1  # inside the step that crosses the plane
         assert abs(y0 + (T - k * 0.002) / 0.002 * (y1 - y0) - Y) < 1e-9
-        assert abs(float(t_fine[i]) - T) < 2e-3  # the 2 ms symplectic path agrees with a fine RK4 one
+        assert abs(float(t_fine[i]) - T) < 2e-3  # the 2 ms path agrees with a fine one
 
 
 def test_ik_reaches_the_hitting_point_and_normal(batch, reference):
