@@ -64,7 +64,7 @@ def _converged_newton(pos, spin, goal, t_land, steps=20, iterations=8):
     g = jnp.array([0.0, 0.0, P.ball.gravity])
 
     def one(p):
-        f = lambda o: targets._fly_for(p, o, spin, P, t_land, steps) - goal
+        f = lambda o: ball.flight_for(p, o, spin, t_land, P.ball, steps)[0] - goal
         o = (goal - p - 0.5 * g * t_land**2) / t_land
         return jax.lax.fori_loop(0, iterations, lambda _, o: o - jnp.linalg.solve(jax.jacfwd(f)(o), f(o)), o)
 

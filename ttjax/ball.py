@@ -42,6 +42,7 @@ __all__ = [
     "predict",
     "return_flight",
     "return_events",
+    "flight_for",
     "on_table",
     "court_side",
     "ROLLING_CAP",
@@ -557,8 +558,8 @@ class ReturnFlight(NamedTuple):
     legal: jax.Array
 
 
-def _flight_for(pos, vel, spin, duration, ball: BallParams, steps: int):
-    """State after flying ``duration`` (...) seconds: ``steps`` RK4 steps of duration/steps, unrolled."""
+def flight_for(pos, vel, spin, duration, ball: BallParams, steps: int):
+    """State after flying ``duration`` (...) seconds without an event: ``steps`` RK4 steps of duration/steps."""
     h = duration / steps
     # a rolled loop: compiles (and differentiates) one step instead of ``steps`` copies
     return jax.lax.fori_loop(0, steps, lambda _, s: step_rk4(s[0], s[1], spin, h, ball), (pos, vel))
@@ -573,11 +574,11 @@ def _time_to_plane(pos, vel, spin, ball: BallParams, axis: int, level, t0, steps
     """
     t = t0
     for _ in range(newton):
-        x, v = _flight_for(pos, vel, spin, t, ball, steps)
+        x, v = flight_for(pos, vel, spin, t, ball, steps)
         rate = v[..., axis]
         t = t - (x[..., axis] - level) / jnp.where(jnp.abs(rate) > 1e-6, rate, -1.0)
         t = jnp.clip(t, 1e-3, 5.0)
-    x, v = _flight_for(pos, vel, spin, t, ball, steps)
+    x, v = flight_for(pos, vel, spin, t, ball, steps)
     return t, x, v
 
 

@@ -31,16 +31,6 @@ def default_goal(params: Params) -> jax.Array:
     return jnp.array([t.x_center, y, t.z + params.ball.ball_radius])
 
 
-def _fly_for(pos, vel, spin, params: Params, duration, steps: int):
-    """Ball state after flying ``duration`` seconds (no bounce), RK4 with ``steps`` steps."""
-    dt = duration / steps
-
-    def body(_, state):
-        return ballmod.step_rk4(state[0], state[1], spin, dt, params.ball)
-
-    return jax.lax.fori_loop(0, steps, body, (pos, vel))[0]
-
-
 def outgoing_velocity(
     pos: jax.Array,
     spin: jax.Array | None,
@@ -77,7 +67,7 @@ def outgoing_velocity(
     o = (goal - pos - 0.5 * g * t_land[..., None] ** 2) / t_land[..., None] if init is None else init
 
     def land(o_, steps):
-        return _fly_for(pos, o_, spin, params, t_land, steps) - goal
+        return ballmod.flight_for(pos, o_, spin, t_land, params.ball, steps)[0] - goal
 
     # Forward mode over the three directions at once: the tangents ride along the batch of the flight.
     eye = jnp.eye(3, dtype=pos.dtype)
