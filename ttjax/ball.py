@@ -43,6 +43,8 @@ __all__ = [
     "return_flight",
     "return_events",
     "flight_for",
+    "empty_flight",
+    "flight_tick",
     "on_table",
     "court_side",
     "ROLLING_CAP",
@@ -392,6 +394,18 @@ def _flight_step(
         v1 = jnp.where(stopped[..., None], v0, v1)
         active = state.active & ~lands
     return _Flight(x1, v1, active, table_event, net_event, floor_event, state.bounces + hit_table)
+
+
+def empty_flight(pos: jax.Array, vel: jax.Array) -> _Flight:
+    """A ball in flight at (pos, vel) (3,) with no events yet: the state ``flight_tick`` advances."""
+    empty = _empty_event(pos)
+    return _Flight(pos, vel, jnp.ones((), bool), empty, empty, empty, jnp.zeros((), jnp.int32))
+
+
+def flight_tick(flight: _Flight, t, spin, params: Params, dt: float) -> _Flight:
+    """One step of dt from time t: RK4 of (9) with the table rebound (10–13) split inside the step and the
+    net and floor events found inside it (the simulator's ball tick without the racket)."""
+    return _flight_step(flight, t, spin, params, dt, step_rk4, True)
 
 
 def _check_vectors(**arrays) -> None:

@@ -94,16 +94,11 @@ def racket_of(q: jax.Array, qd: jax.Array, wam: WAMParams) -> Racket:
     return Racket(rs.pos, rs.normal, rs.vel)
 
 
-def empty_flight(pos: jax.Array, vel: jax.Array):
-    """A ball in flight at (pos, vel) (3,) with no events yet."""
-    empty = ballmod._empty_event(pos)
-    return ballmod._Flight(pos, vel, jnp.ones((), bool), empty, empty, empty, jnp.zeros((), jnp.int32))
+empty_flight = ballmod.empty_flight
+"""A ball in flight at (pos, vel) (3,) with no events yet (``ttjax.ball.empty_flight``)."""
 
-
-def free_tick(flight, t, spin, params: Params, dt: float):
-    """One tick of the ball without the racket: RK4 of (9) with the table rebound (10–13), net and floor
-    found inside the tick (``ttjax.ball``'s in-step events)."""
-    return ballmod._flight_step(flight, t, spin, params, dt, ballmod.step_rk4, True)
+free_tick = ballmod.flight_tick
+"""One tick of the ball without the racket (``ttjax.ball.flight_tick``)."""
 
 
 def racket_crossing(b0, b1, v0, v1, r0: Racket, r1: Racket, radius_ball, radius_racket):
