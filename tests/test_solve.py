@@ -328,6 +328,48 @@ def test_warm_start():
     assert np.all(np.asarray(warm.iterations)[moved] < np.asarray(cold.iterations)[moved])
 
 
+def _quarter_disc(x, a):
+    return jnp.array([x[0] + x[1] - 1.0, x[0] ** 2 + x[1] ** 2 - 4.0])
+
+
+def _far_point(x, a):
+    return jnp.sum((x - 2.0) ** 2)
+
+
+@pytest.mark.parametrize("correction", [True, False])
+def test_step_onto_an_inactive_constraint_is_predicted(correction):
+    """From a point where x + y ≤ 1 is inactive, the Newton step to the unconstrained minimum (2, 2) crosses
+    it. The model is piecewise quadratic in the step; solved on the piece the step lands on, the constrained
+    minimum is reached in a few steps even at a large penalty. With the quadratic of the starting piece
+    only, the step is mispredicted by ρ/2 (g + ∇g s)², rejected, and the region shrinks (25 steps at ρ = 1e5)."""
+    config = SolverConfig(penalty=1e5, max_iterations=100, second_order_correction=correction)
+    sol = solve(_far_point, jnp.zeros(2), None, ineq=_quarter_disc, config=config)
+    assert int(sol.status) == Status.CONVERGED
+    np.testing.assert_allclose(np.asarray(sol.x), [0.5, 0.5], atol=1e-6)
+    assert int(sol.iterations) <= 8
+
+
+def _east(x, a):
+    return -x[0]
+
+
+def _circle(x, a):
+    return jnp.array([x[0] ** 2 + x[1] ** 2 - 1.0])
+
+
+def test_second_order_correction_follows_a_curved_constraint():
+    """Maximise x on the unit circle from (0, −1) at ρ = 1e4: every step along the circle leaves it by
+    ≈ s²/2 and costs ρ s⁴/8 in L_A. The second-order correction pulls each trial point back onto the circle;
+    without it the budget is spent crawling (the status says so)."""
+    make = lambda soc: SolverConfig(penalty=1e4, max_iterations=100, second_order_correction=soc)
+    with_soc = solve(_east, jnp.array([0.0, -1.0]), None, eq=_circle, config=make(True))
+    without = solve(_east, jnp.array([0.0, -1.0]), None, eq=_circle, config=make(False))
+    assert int(with_soc.status) == Status.CONVERGED
+    np.testing.assert_allclose(np.asarray(with_soc.x), [1.0, 0.0], atol=1e-5)
+    assert int(with_soc.iterations) <= 40
+    assert int(without.status) != Status.CONVERGED or int(without.iterations) > 2 * int(with_soc.iterations)
+
+
 # API ---------------------------------------------------------------------------------------------------
 
 

@@ -22,6 +22,12 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
   on the ratio of actual to predicted decrease of L_A and the radius follows the usual rules, so over-long
   steps and non-finite trial points are just rejected steps; near the solution the region is inactive and
   the steps are plain Newton steps (quadratic convergence of the inner solve).
+* The model of L_A is piecewise quadratic: an inequality's shifted penalty switches on where
+  μ + ρ(c + ∇c s) > 0. The step is solved on the piece at s = 0 and, when it lands on another, once more
+  on the piece it lands on (the better of the two by the exact piecewise model, which also gives the
+  predicted decrease); a rejected Newton step is retried once with a second-order correction of the
+  constraints (``SolverConfig.second_order_correction``). Both keep large penalties from shrinking the
+  region to a crawl along nearly active or curved constraints (the Defensive Player's landing sets).
 * Bounds (projected Newton): variables at a bound whose gradient points outwards are held; variables the
   step would carry across a bound are pinned there and the step is re-solved on that face (a second
   eigendecomposition), and a projected Cauchy step guarantees descent when projection still spoils it.
@@ -123,6 +129,13 @@ class SolverConfig:
         change of the weighted constraint gradients between iterates (structured quasi-Newton, as in SQP
         methods); derivatives of r and c by one forward-mode pass. Several times cheaper per iteration
         when c involves kinematics or a flight, at the price of a few more iterations.
+      second_order_correction: when a Newton step is rejected, try it once more with the minimum-norm
+        correction −J⁺(c(x + s) − c(x) − J s) of the constraints' second-order error (J: the equalities and
+        the inequalities active in the model), judged on L_A by values alone; if accepted, the next
+        iteration evaluates the derivatives there. Cures the Maratos effect: along strongly curved
+        constraints at a large penalty ρ, a step of length s along them costs ρ‖c(x + s)‖² ≈ ρκ²s⁴, so
+        without it the trust region shrinks to crawl along the constraints (the Defensive Player's hitting
+        and landing sets, whose optimum lies at the end of the hitting window).
     """
 
     max_iterations: int = 50
@@ -142,6 +155,7 @@ class SolverConfig:
     check_args: bool = True
     newton_multipliers: bool = True
     hessian: str = "exact"
+    second_order_correction: bool = True
 
 
 HESSIANS = ("exact", "structured")
@@ -314,11 +328,19 @@ def _point_finite(p: _Point) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.all(jnp.isfinite(leaf)) for leaf in p]))
 
 
-def _model(p: _Point, lam, mu, rho, curv=None):
-    """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p, plus ``curv``)."""
+def _model(p: _Point, lam, mu, rho, curv=None, active=None):
+    """Gradient and Hessian of L_A at p (the Lagrangian's curvature as stored in p, plus ``curv``).
+
+    ``active``: the inequalities whose quadratic piece ρ/2 (μ/ρ + g + ∇g s)² the model takes (default:
+    those active at p, μ + ρg > 0, i.e. the piece at s = 0); another choice gives the quadratic that is
+    exact on another piece of the piecewise-quadratic L_A model.
+    """
     w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
+    if active is None:
+        active = mu + rho * p.g > 0.0
+    w_g = jnp.where(active, mu + rho * p.g, 0.0)
     grad = p.df + _mm(p.jh.T, w_h) + _mm(p.jg.T, w_g)
-    active = (mu + rho * p.g > 0.0).astype(p.x.dtype)
+    active = active.astype(p.x.dtype)
     hess = p.hess + rho * (_mm(p.jh.T, p.jh) + _mm((p.jg * active[:, None]).T, p.jg))
     if curv is not None:
         hess = hess + curv
@@ -381,7 +403,21 @@ def _trust_region_step(hess, grad, radius, free, iterations: int = 8):
     return jnp.where(free, p, 0.0)
 
 
-def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State:
+def _second_order_correction(p: _Point, trial: _Point, s, free, active):
+    """Minimum-norm step s_c with J s_c = −(c(x + s) − c(x) − J s) on the equalities and model-active
+    inequalities (regularised least squares over the free variables), (n,)."""
+    dtype = p.x.dtype
+    jac = jnp.concatenate([p.jh, p.jg * active[:, None].astype(dtype)]) * free[None, :].astype(dtype)
+    err = jnp.concatenate([trial.h - p.h - _mm(p.jh, s), jnp.where(active, trial.g - p.g - _mm(p.jg, s), 0.0)])
+    a = _mm(jac.T, jac)
+    delta = jnp.sqrt(jnp.finfo(dtype).eps) * (1.0 + jnp.max(jnp.abs(jnp.diag(a)), initial=0.0))
+    a = a + delta * jnp.eye(a.shape[0], dtype=dtype)
+    chol = jnp.linalg.cholesky(a)
+    sc = -jax.scipy.linalg.cho_solve((chol, True), _mm(jac.T, err))
+    return jnp.where(free, sc, 0.0)
+
+
+def _step(state: _State, evaluate, lower, upper, config: SolverConfig, values=None) -> _State:
     """One iteration: maybe update the multipliers, take one projected trust-region Newton step, test KKT.
 
     The very first iteration (k = 0) only evaluates the starting point (stored in ``state.point.x``), so
@@ -402,7 +438,9 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State
     w_h, w_g = _weights(p.h, p.g, lam, mu, rho)
     viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(jnp.abs(jnp.maximum(p.g, -mu / rho)), initial=0.0))
     # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
-    grow = solved & (viol > config.feasibility_decrease * state.viol_ref)
+    # ... and only while the violation is above the tolerance: a larger ρ then buys nothing and makes the
+    # tangential steps fail (a step along the curved constraints of length s costs ρ‖c(x + s)‖² ~ ρκ²s⁴).
+    grow = solved & (viol > config.feasibility_decrease * state.viol_ref) & (viol > 0.1 * config.feasibility_tol)
     lam = jnp.where(update, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), lam)
     mu = jnp.where(update, jnp.minimum(w_g, config.multiplier_max), mu)
     rho = jnp.where(update & grow, jnp.minimum(rho * config.penalty_growth, _penalty_cap(config, dtype)), rho)
@@ -420,35 +458,63 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State
     at_lower, at_upper = p.x <= lower, p.x >= upper
     held0 = (at_lower & (grad > 0.0)) | (at_upper & (grad < 0.0))
 
-    def solve_on_face(carry):
-        held, s_pinned, k, _, _ = carry
-        d = _trust_region_step(hess, grad + _mm(hess, s_pinned), state.radius, ~held)
-        pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
-        s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
-        stop = ~jnp.any(pinned) | (k >= 1)
-        return (
-            jnp.where(stop, held, held | pinned),
-            jnp.where(stop, s_pinned, s_next),
-            k + 1,
-            jnp.where(stop, d, jnp.zeros_like(d)),
-            stop,
-        )
+    def face_step(grad, hess):
+        def solve_on_face(carry):
+            held, s_pinned, k, _, _ = carry
+            d = _trust_region_step(hess, grad + _mm(hess, s_pinned), state.radius, ~held)
+            pinned = ~held & ((p.x + d <= lower) | (p.x + d >= upper))
+            s_next = jnp.where(pinned, jnp.clip(p.x + d, lower, upper) - p.x, s_pinned)
+            stop = ~jnp.any(pinned) | (k >= 1)
+            return (
+                jnp.where(stop, held, held | pinned),
+                jnp.where(stop, s_pinned, s_next),
+                k + 1,
+                jnp.where(stop, d, jnp.zeros_like(d)),
+                stop,
+            )
 
-    zeros = jnp.zeros_like(p.x)
-    held, s_pinned, _, d, _ = lax.while_loop(
-        lambda c: ~c[-1], solve_on_face, (held0, zeros, jnp.asarray(0), zeros, jnp.asarray(False))
-    )
-    d_ok = jnp.all(jnp.isfinite(d)) & jnp.all(jnp.isfinite(s_pinned))
-    s_newton = jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x
+        zeros = jnp.zeros_like(p.x)
+        held, s_pinned, _, d, _ = lax.while_loop(
+            lambda c: ~c[-1], solve_on_face, (held0, zeros, jnp.asarray(0), zeros, jnp.asarray(False))
+        )
+        d_ok = jnp.all(jnp.isfinite(d)) & jnp.all(jnp.isfinite(s_pinned))
+        return jnp.clip(p.x + jnp.where(d_ok, d + s_pinned, 0.0), lower, upper) - p.x, d_ok, held
+
+    def model_decrease(s):
+        """m(0) − m(s) of the piecewise-quadratic model of L_A: the Lagrangian's curvature, the equality
+        penalty, and each inequality's shifted penalty max(0, μ + ρ(g + ∇g s))² / 2ρ, exactly."""
+        hl = p.hess + state.curv
+        h_lin, g_lin = p.h + _mm(p.jh, s), p.g + _mm(p.jg, s)
+
+        def pen(h, g):
+            shifted = jnp.maximum(mu + rho * g, 0.0)
+            return _mm(lam, h) + 0.5 * rho * _mm(h, h) + _mm(shifted, shifted) / (2.0 * rho)
+
+        return -(_mm(p.df, s) + 0.5 * _mm(_mm(s, hl), s) + pen(h_lin, g_lin) - pen(p.h, p.g))
+
+    s_newton, d_ok, held = face_step(grad, hess)
+    # The model is piecewise quadratic (an inequality's penalty switches on where μ + ρ(g + ∇g s) > 0).
+    # When the step lands on another piece than s = 0's, solve once more with that piece's quadratic and
+    # keep the better step: otherwise a step that activates a nearly active constraint is mispredicted
+    # by ρ/2 (g + ∇g s)², rejected, and the region shrinks to crawl along the constraint.
+    active0 = mu + rho * p.g > 0.0
+    active1 = mu + rho * (p.g + _mm(p.jg, s_newton)) > 0.0
+    switched = d_ok & jnp.any(active1 != active0)
+
+    def second_piece(_):
+        g2, h2 = _model(p, lam, mu, rho, state.curv, active=active1)
+        return face_step(g2, h2)
+
+    s2, ok2, held2 = lax.cond(switched, second_piece, lambda _: (s_newton, d_ok, held), None)
+    better = switched & ok2 & (model_decrease(s2) > model_decrease(s_newton))
+    s_newton = jnp.where(better, s2, s_newton)
+    held = jnp.where(better, held2, held)
     # Safeguard: the projected Cauchy step (steepest descent, model-optimal length, inside the region).
     g_free = jnp.where(held0, 0.0, grad)
     gg, ghg = _mm(g_free, g_free), _mm(_mm(g_free, hess), g_free)
     t_cauchy = state.radius / jnp.maximum(jnp.sqrt(gg), jnp.finfo(dtype).tiny)
     t_cauchy = jnp.where(ghg > 0.0, jnp.minimum(t_cauchy, gg / jnp.where(ghg > 0.0, ghg, 1.0)), t_cauchy)
     s_cauchy = jnp.clip(p.x - t_cauchy * g_free, lower, upper) - p.x
-
-    def model_decrease(s):
-        return -(_mm(grad, s) + 0.5 * _mm(_mm(s, hess), s))
 
     use_newton = d_ok & (model_decrease(s_newton) >= 0.5 * model_decrease(s_cauchy))
     s = jnp.where(use_newton, s_newton, s_cauchy)
@@ -476,6 +542,29 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State
     radius = jnp.clip(radius, eps * x_scale, config.max_radius)
     stall = jnp.maximum(config.step_tol, 100.0 * eps) * x_scale  # no progress possible at this precision
     point = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial, p)
+    corrected = jnp.asarray(False)
+    if values is not None and config.second_order_correction:
+        try_soc = ~refresh & trial_ok & ~accept & use_newton & (s_norm > 0.0)
+        active_in = mu + rho * p.g > 0.0
+
+        def soc(_):
+            sc = _second_order_correction(p, trial, s, ~held, active_in)
+            x_soc = jnp.clip(x_trial + jnp.where(jnp.all(jnp.isfinite(sc)), sc, 0.0), lower, upper)
+            f_s, h_s, g_s = values(x_soc)
+            m_s = _merit(f_s, h_s, g_s, lam, mu, rho)
+            ok_s = jnp.isfinite(m_s) & jnp.all(jnp.isfinite(h_s)) & jnp.all(jnp.isfinite(g_s))
+            good = ok_s & ((merit - m_s) > 1e-4 * predicted) & (predicted > 0.0)
+            return good, x_soc, f_s, h_s, g_s
+
+        def no_soc(_):
+            return jnp.asarray(False), p.x, p.f, p.h, p.g
+
+        corrected, x_soc, f_s, h_s, g_s = lax.cond(try_soc, soc, no_soc, None)
+        corrected = corrected & try_soc
+        # values at the corrected point; its derivatives are evaluated by the next iteration (stale)
+        soc_point = p._replace(x=x_soc, f=f_s, h=h_s, g=g_s)
+        point = jax.tree_util.tree_map(lambda a, b: jnp.where(corrected, a, b), soc_point, point)
+        radius = jnp.where(corrected, state.radius, radius)
     # Local phase: after a successful interior Newton step, take the multipliers of the step's linearised
     # KKT system, λ + ρ(c + J s) (the stabilised-SQP update), instead of waiting for an inner solve.
     newton_step = accept & ~refresh & use_newton & (s_norm < 0.99 * state.radius) & (ratio > 0.5)
@@ -495,6 +584,7 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State
     grad, _ = _model(point, lam, mu, rho, curv)
     stat, viol_kkt, compl = _kkt(point, grad, lam, mu, rho, lower, upper)
     converged = (stat <= config.grad_tol) & (viol_kkt <= config.feasibility_tol) & (compl <= config.feasibility_tol)
+    converged = converged & ~corrected  # the corrected point's derivatives are not known yet
     bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
     return _State(
         point=point,
@@ -503,11 +593,11 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig) -> _State
         rho=rho,
         radius=radius,
         stat=stat,
-        inner=jnp.where(first, 0, inner + (accept & ~refresh).astype(inner.dtype)),
+        inner=jnp.where(first, 0, inner + ((accept & ~refresh) | corrected).astype(inner.dtype)),
         stat_ref=jnp.where(first, stat, stat_ref),
         viol_ref=viol_ref,
         k=state.k + 1,
-        stale=update & ~accept,
+        stale=(update & ~accept) | corrected,
         curv=curv,
         done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,
@@ -582,6 +672,10 @@ def solve(
     def fc(x):
         return (fobj(x), *fres(x))
 
+    def values(x):
+        f, r, h, g = fc(x)
+        return f + 0.5 * _mm(r, r), h, g
+
     if config.hessian == "exact":
         evaluate = partial(_evaluate, fc)
     else:
@@ -642,7 +736,7 @@ def solve(
     )
     state = lax.while_loop(
         lambda s: ~s.done & (s.k <= config.max_iterations),
-        lambda s: _step(s, evaluate, lower, upper, config),
+        lambda s: _step(s, evaluate, lower, upper, config, values),
         state,
     )
     ok = state.ok
