@@ -21,7 +21,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 
@@ -161,45 +161,74 @@ class Params:
 # Validation --------------------------------------------------------------------------------------------
 
 _SECTIONS = {"ball": BallParams, "table": TableParams, "wam": WAMParams}
-_NONNEGATIVE = {
-    "ball.drag",
-    "ball.lift",
-    "ball.table_friction",
-    "ball.racket_friction",
-    "table.net_height",
-    "table.wall_height",
-    "table.net_overhang",
-}
-_POSITIVE = {
-    "ball.ball_radius",
-    "ball.racket_radius",
-    "ball.ball_mass",
-    "table.width",
-    "table.length",
-    "wam.racket_offset",
-    "wam.qd_max",
-    "wam.qdd_max",
-    "wam.torque_max",
-}
-_UNIT_INTERVAL = {
-    "ball.table_restitution",
-    "ball.racket_restitution",
-    "ball.racket_friction",
-}
 
 
-def _check_scalar(name: str, value: Any) -> float:
+class _Range(NamedTuple):
+    """The physically possible values of a field (each entry, for a joint tuple), in ``unit``."""
+
+    low: float
+    high: float
+    unit: str
+    open_low: bool = False  # the value must exceed ``low`` (e.g. positive)
+    open_high: bool = False  # the value must stay below ``high``
+    why: str = ""
+
+    def admits(self, value: float) -> bool:
+        """Whether ``value`` lies in the range."""
+        above = value > self.low if self.open_low else value >= self.low
+        below = value < self.high if self.open_high else value <= self.high
+        return above and below
+
+    def describe(self) -> str:
+        """The range as an interval with its unit, e.g. ``(0, 100] rad/s``."""
+        interval = f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}{')' if self.open_high else ']'}"
+        return f"{interval} {self.unit}".rstrip()
+
+
+_RANGES: dict[str, _Range] = {
+    "ball.drag": _Range(0.0, 10.0, "1/m"),
+    "ball.lift": _Range(0.0, 1.0, "1/rad"),
+    "ball.gravity": _Range(-100.0, 0.0, "m/s²", open_high=True, why="signed: negative, since z points up"),
+    "ball.table_friction": _Range(0.0, 5.0, ""),
+    "ball.table_restitution": _Range(0.0, 1.0, ""),
+    "ball.racket_friction": _Range(0.0, 1.0, ""),
+    "ball.racket_restitution": _Range(0.0, 1.0, ""),
+    "ball.ball_radius": _Range(0.0, 1.0, "m", open_low=True),
+    "ball.racket_radius": _Range(0.0, 1.0, "m", open_low=True),
+    "ball.ball_mass": _Range(0.0, 10.0, "kg", open_low=True),
+    "table.width": _Range(0.0, 10.0, "m", open_low=True),
+    "table.length": _Range(0.0, 10.0, "m", open_low=True),
+    "table.x_center": _Range(-10.0, 10.0, "m"),
+    "table.y_edge": _Range(-10.0, 10.0, "m"),
+    "table.z": _Range(-10.0, 10.0, "m"),
+    "table.net_height": _Range(0.0, 2.0, "m"),
+    "table.net_overhang": _Range(0.0, 2.0, "m"),
+    "table.floor_z": _Range(-10.0, 10.0, "m"),
+    "table.wall_height": _Range(0.0, 10.0, "m"),
+    **{f"wam.{k}": _Range(-2.0, 2.0, "m") for k in ("zsfe", "zhr", "yeb", "zeb", "ywr", "zwr", "zwfe")},
+    "wam.racket_offset": _Range(0.0, 2.0, "m", open_low=True),
+    "wam.q_min": _Range(-10.0, 10.0, "rad"),
+    "wam.q_max": _Range(-10.0, 10.0, "rad"),
+    "wam.qd_max": _Range(0.0, 100.0, "rad/s", open_low=True),
+    "wam.qdd_max": _Range(0.0, 1e4, "rad/s²", open_low=True),
+    "wam.torque_max": _Range(0.0, 1e3, "N·m", open_low=True),
+}
+"""The physically possible range of every field (not a plausibility check: generous bounds that only
+impossible or absurd values such as ``drag = 1e308`` or ``qd_max = 0`` leave)."""
+
+
+def _check_scalar(name: str, value: Any, limits: _Range) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamsError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ParamsError(f"{name}: must be finite, got an integer too large for a float") from None
     if not math.isfinite(value):
         raise ParamsError(f"{name}: must be finite, got {value}")
-    if name in _POSITIVE and value <= 0:
-        raise ParamsError(f"{name}: must be positive, got {value}")
-    if name in _NONNEGATIVE and value < 0:
-        raise ParamsError(f"{name}: must be non-negative, got {value}")
-    if name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
-        raise ParamsError(f"{name}: must lie in [0, 1], got {value}")
+    if not limits.admits(value):
+        why = f" ({limits.why})" if limits.why else ""
+        raise ParamsError(f"{name}: must lie in {limits.describe()}, got {value:g}{why}")
     return value
 
 
@@ -209,8 +238,8 @@ def _check_field(name: str, default: Any, value: Any) -> Any:
             raise ParamsError(f"{name}: expected a list of {len(default)} numbers, got {type(value).__name__}")
         if len(value) != len(default):
             raise ParamsError(f"{name}: expected {len(default)} entries (one per joint), got {len(value)}")
-        return tuple(_check_scalar(f"{name}[{i}]", v) for i, v in enumerate(value))
-    return _check_scalar(name, value)
+        return tuple(_check_scalar(f"{name}[{i}]", v, _RANGES[name]) for i, v in enumerate(value))
+    return _check_scalar(name, value, _RANGES[name])
 
 
 def _check_consistency(params: Params) -> None:
@@ -218,8 +247,6 @@ def _check_consistency(params: Params) -> None:
     for i, (lo, hi) in enumerate(zip(wam.q_min, wam.q_max, strict=True)):
         if lo >= hi:
             raise ParamsError(f"wam.q_min[{i}]: must be below wam.q_max[{i}] ({lo} >= {hi})")
-    if params.ball.gravity >= 0:
-        raise ParamsError(f"ball.gravity: must be negative (z points up), got {params.ball.gravity}")
     if params.table.floor_z >= params.table.z:
         raise ParamsError(f"table.floor_z: must lie below table.z ({params.table.floor_z} >= {params.table.z})")
 
@@ -268,19 +295,19 @@ def params_to_dict(params: Params) -> dict[str, dict[str, Any]]:
 def load_params(path: str | Path, base: Params | None = None) -> Params:
     """Load parameters from a ``.toml`` or ``.json`` file; errors name the file and the field."""
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".toml"):
+        raise ParamsError(f"{path}: unknown parameters format {path.suffix!r} (use .toml or .json)")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark, as some editors write, is fine
     except OSError as e:
         raise ParamsError(f"{path}: cannot read parameters file ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ParamsError(f"{path}: not a text file (cannot decode as UTF-8)") from None
     try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(text)
-        elif path.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-        else:
-            raise ParamsError(f"{path}: unknown parameters format {path.suffix!r} (use .toml or .json)")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        raise ParamsError(f"{path}: not valid {path.suffix[1:].upper()}: {e}") from None
+        data = json.loads(text) if suffix == ".json" else tomllib.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as e:  # json.JSONDecodeError, or a JSON integer too long
+        raise ParamsError(f"{path}: not valid {suffix[1:].upper()}: {e}") from None
     try:
         return params_from_dict(data, base)
     except ParamsError as e:
