@@ -264,7 +264,54 @@ CSV_CASES = {
         "a",
         2,
         "x,y,z",
-        "units = 'mm'",
+        "positions look like millimetres",
+    ),
+    "millimetres near the origin": (  # a median |coordinate| of 200 alone would suggest centimetres
+        HEADER + "".join(f"a,{k / 60!r},0,{-300 + 80 * k},200\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like millimetres (as metres, the median |coordinate| would be 200 m and the median speed"
+        " 4800 m/s); set units = 'mm' in the frame config",
+    ),
+    "centimetres": (
+        HEADER + "".join(f"a,{k / 60!r},10,{-300 + 7 * k},-50\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like centimetres (as metres, the median |coordinate| would be 50 m and the median speed"
+        " 420 m/s); set units = 'cm' in the frame config",
+    ),
+    "centimetres, a fast ball": (  # a median speed of 2000 alone would suggest millimetres
+        HEADER + "".join(f"a,{k / 60!r},150,{-300 + 2000 * k / 60!r},-150\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like centimetres (as metres, the median |coordinate| would be 150 m and the median speed"
+        " 2000 m/s); set units = 'cm' in the frame config",
+    ),
+    "milliseconds": (
+        HEADER + "".join(f"a,{1000 * k / 60:.3f},0.1,{-3.0 + 0.07 * k:.4f},-0.5\n" for k in range(12)),
+        "a",
+        2,
+        "t",
+        "times look like milliseconds (as seconds, the median sample interval would be 16.67 s, slower than any"
+        " ball tracker); set time_units = 'ms' in the frame config",
+    ),
+    "microseconds at 1 kHz": (
+        HEADER + "".join(f"a,{1000 * k},0.1,{-3.0 + 0.004 * k:.4f},-0.5\n" for k in range(12)),
+        "a",
+        2,
+        "t",
+        "times look like microseconds",
+    ),
+    "semicolons, a column missing": ("trial;t;x;y\n" + "a;0;1;2\n", None, 1, "z", "missing column 'z'"),
+    "semicolons, decimal commas, a bad number": (
+        HEADER.replace(",", ";") + "".join(_rows(3)).replace(",", ";") + "a;0,05;0,1;0,1,5;-0,5\n",
+        "a",
+        5,
+        "y",
+        "not a number: '0,1,5'",
     ),
     "wrong field count": (
         HEADER + "".join(_rows(3)) + "a,0.06,0.1,-2.7\n",
@@ -309,6 +356,73 @@ def test_short_trials_can_be_dropped(tmp_path):
     assert io.load_trials(path, min_points=5).names == ("a", "b")
 
 
+def _example_csv(
+    path: Path,
+    example: io.Trials,
+    *,
+    delimiter: str = ",",
+    decimal: str = ".",
+    encoding: str = "utf-8",
+    time_scale: float = 1.0,
+    scale: float = 1.0,
+    extra: dict[str, str] | None = None,
+) -> Path:
+    """The example trials as a CSV with times in 1/``time_scale`` s and positions in 1/``scale`` m; ``extra``
+    adds columns holding one text per column (each cell its name)."""
+    extra = extra or {}
+    number = lambda v: repr(float(v)).replace(".", decimal)
+    with open(path, "w", newline="", encoding=encoding) as f:
+        writer = csv.writer(f, delimiter=delimiter)
+        writer.writerow(["trial", "t", "x", "y", "z", *extra])
+        for tr in example:
+            for k in range(len(tr.t)):
+                p = tr.pos[k] / scale
+                writer.writerow([tr.name, number(tr.t[k] / time_scale), *map(number, p), *extra.values()])
+    return path
+
+
+@pytest.mark.parametrize(
+    ("delimiter", "decimal", "encoding"),
+    [(",", ".", "utf-8-sig"), (";", ".", "utf-8"), (";", ",", "utf-8-sig"), ("\t", ",", "utf-8")],
+)
+def test_spreadsheet_csv_dialects_load(tmp_path, example, delimiter, decimal, encoding):
+    """Excel's "CSV UTF-8" (a byte-order mark), ';'-separated CSV with decimal commas, tab-separated text."""
+    path = _example_csv(tmp_path / "sheet.csv", example, delimiter=delimiter, decimal=decimal, encoding=encoding)
+    _assert_same(io.load_trials(path), example, atol=0)
+
+
+def test_text_columns_are_ignored_with_a_warning(tmp_path, example):
+    path = _example_csv(tmp_path / "notes.csv", example, extra={"note": "bad throw", "rx": "0.5"})
+    lines = path.read_text().splitlines()
+    lines[3] = lines[3].replace("bad throw", "")  # an empty cell is fine in a text column, too
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match=r"notes\.csv: column 'note' is not numeric \(row 2: 'bad throw'\); ignored"):
+        got = io.load_trials(path)
+    _assert_same(got, example, atol=0)
+    assert list(got.extra) == ["rx"] and got.extra_mask["rx"][got.mask].all()
+
+
+def test_frame_config_declares_time_and_length_units(tmp_path, example):
+    """A recording in ms and mm, with ball velocities in mm/ms (= m/s): the velocities keep their values."""
+    path = _example_csv(tmp_path / "ms_mm.csv", example, time_scale=1e-3, scale=1e-3)
+    v = {tr.name: np.gradient(tr.pos, tr.t, axis=0) for tr in example}
+    text = path.read_text().splitlines()
+    rows = [row.split(",") for row in text[1:]]
+    counter = dict.fromkeys(v, 0)
+    for row in rows:
+        k, counter[row[0]] = counter[row[0]], counter[row[0]] + 1
+        row += [repr(float(c)) for c in v[row[0]][k]]
+    path.write_text("\n".join([text[0] + ",vx,vy,vz"] + [",".join(r) for r in rows]) + "\n")
+    with pytest.raises(DataError, match="set time_units = 'ms' in the frame config"):
+        io.load_trials(path)
+    with pytest.raises(DataError, match="set units = 'mm' in the frame config"):
+        io.load_trials(path, frame=_write(tmp_path / "ms.toml", 'time_units = "ms"\n'))
+    got = io.load_trials(path, frame=_write(tmp_path / "frame.toml", 'units = "mm"\ntime_units = "ms"\n'))
+    _assert_same(got, example, atol=1e-12)
+    for tr, ref in zip(got, example, strict=True):
+        np.testing.assert_allclose(np.stack([tr.extra[c] for c in ("vx", "vy", "vz")], -1), v[ref.name], rtol=1e-12)
+
+
 def _bad_mat(path: Path) -> None:
     ball = np.empty((1, 2), dtype=object)
     ball[0, 0], ball[0, 1] = np.zeros((12, 3)), np.zeros((3, 12))
@@ -343,7 +457,7 @@ def _mat_missing_variable(path: Path) -> None:
     ("writer", "suffix", "trial", "row", "field", "words"),
     [
         (_bad_mat, ".mat", "1", None, "ball", "transposed?"),
-        (_mat_missing_variable, ".mat", None, None, "time", "no variable 'time'"),
+        (_mat_missing_variable, ".mat", None, None, "time", "no variable 'time' (variables: times); name the"),
         (_bad_h5, ".h5", "bad", None, "pos", "expected shape (12, 3)"),
         (_bad_h5_nan, ".h5", "s1", 7, "y", "not finite"),
         (_bad_npz, ".npz", None, None, "x", "got shape (12, 2)"),
@@ -449,6 +563,8 @@ def test_table_frame_follows_table_params(tmp_path):
         ('unit = "mm"\n', "unit", "unknown key"),
         ('[table]\ncentre = [0, 0, 0]\ntoward_robot = "x"\n', "table.centre", "unknown key"),
         ('units = "inch"\n', "units", "unknown unit"),
+        ('units = ["mm"]\n', "units", "unknown unit"),
+        ('time_units = "min"\n', "time_units", "unknown unit 'min' (use one of 's', 'ms', 'us', 'ns')"),
         ('axes = ["y", "x", "z"]\n', "axes", "reflection"),
         ('axes = ["x", "x", "z"]\n', "axes", "twice"),
         ('axes = ["x", "y", "w"]\n', "axes[2]", "axis name"),
@@ -506,7 +622,7 @@ def test_trial_unpads_by_index_and_name(example):
 
 
 def test_split_is_deterministic_and_partitions():
-    many = io.make_trials([np.arange(5.0)] * 20, [np.zeros((5, 3))] * 20)
+    many = io.make_trials([np.arange(5.0) / 60] * 20, [np.zeros((5, 3))] * 20)
     a, b = io.split(many, 0.75, seed=3)
     a2, b2 = io.split(many, 0.75, seed=3)
     assert a.names == a2.names and b.names == b2.names

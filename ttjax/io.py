@@ -11,8 +11,12 @@ File layouts (positions are ball centres, time in seconds; trial ids are strings
 - **CSV** ``.csv``: a header line naming the columns, then one row per observation. Required columns
   ``trial,t,x,y,z`` (case-insensitive, any order); further columns are numeric *extras* (e.g. racket
   position ``rx,ry,rz``, velocity ``rvx,rvy,rvz``, normal ``rnx,rny,rnz``, joint angles ``q1..q7``); an empty
-  cell or ``nan`` in an extra column means "missing". Rows of one trial are contiguous and in time order.
-  Blank lines and lines starting with ``#`` are skipped. ``row`` in errors is the 1-based line number.
+  cell or ``nan`` in an extra column means "missing". A further column holding text (a note, a label) is
+  ignored with a warning. Rows of one trial are contiguous and in time order. Blank lines and lines
+  starting with ``#`` are skipped. ``row`` in errors is the 1-based line number. The delimiter is the one
+  of ``,``, ``;`` and tab that splits the header into the required columns (a spreadsheet's "CSV" in many
+  locales is ``;``-separated with decimal commas, which are then read too); a UTF-8 byte-order mark, as
+  Excel's "CSV UTF-8" writes, is skipped.
 - **NPZ** ``.npz``: the CSV's columns as 1-D arrays of one common length N (``trial`` of ints or strings,
   ``t``, ``x``, ``y``, ``z`` and any extras), rows of a trial contiguous. ``row`` is the 1-based index into
   the arrays.
@@ -23,10 +27,12 @@ File layouts (positions are ball centres, time in seconds; trial ids are strings
   (M,) and ``pos`` (M, 3) and optional extra datasets of shape (M,). Trials come in the file's group order
   (creation order where tracked, else by name). ``row`` is the 1-based sample.
 
-Frames: a recording made in another frame is described by a TOML file (``load_frame``) rather than code;
-see :func:`frame_from_dict` for the keys. The transform is applied on load, also to the racket extras
-(``rx,ry,rz`` as points; ``rvx,rvy,rvz`` and ball velocities ``vx,vy,vz`` as vectors; ``rnx,rny,rnz`` as
-directions); other extras pass through unchanged.
+Frames: a recording made in another frame or other units is described by a TOML file (``load_frame``)
+rather than code; see :func:`frame_from_dict` for the keys. The transform is applied on load, also to the
+racket extras (``rx,ry,rz`` as points; ``rvx,rvy,rvz`` and ball velocities ``vx,vy,vz`` as velocities;
+``rnx,rny,rnz`` as directions); other extras pass through unchanged (joint speeds too: give them per
+second). Positions that do not look like metres, and sample intervals that do not look like seconds, are
+errors that name the likely unit and the frame-config key that declares it.
 
 Padding repeats the last valid position (and extra value) and continues time with the trial's median step,
 so every padded entry is finite and time stays strictly increasing (finite differences stay finite).
@@ -80,6 +86,11 @@ VECTOR_COLUMNS = (("rvx", "rvy", "rvz"), ("vx", "vy", "vz"))
 DIRECTION_COLUMNS = (("rnx", "rny", "rnz"),)
 MILLIMETRE_HINT = 20.0  # m; a median |coordinate| above this is not a table tennis scene in metres
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+MAX_SAMPLE_INTERVAL = 0.2  # s; a median step above this is no ball tracker's clock in seconds (below 5 Hz)
+TYPICAL_SAMPLE_INTERVAL = 0.004  # s (250 Hz, between 60 Hz cameras and 1 kHz trackers): names the time unit
+TYPICAL_DISTANCE = 1.0  # m, median |coordinate| of a table tennis scene in the ttjax frame
+TYPICAL_SPEED = 5.0  # m/s, median ball speed; with TYPICAL_DISTANCE it names the length unit
 
 
 class DataError(ValueError):
@@ -268,17 +279,20 @@ class _Raw:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Frame:
-    """Map from a recording's frame to the ttjax frame: ``p = rotation @ (scale * p_rec) + translation``.
+    """Map from a recording's frame to the ttjax frame: ``p = rotation @ (scale * p_rec) + translation``,
+    ``t = time_scale * t_rec``.
 
     Attributes:
       rotation: (3, 3) orthonormal; row i is ttjax axis i expressed in the recording's axes.
       translation: (3,) where the recording's origin lies in the ttjax frame, m.
       scale: metres per recording unit (1 for m, 0.01 for cm, 0.001 for mm).
+      time_scale: seconds per recording time unit (1 for s, 0.001 for ms).
     """
 
     rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
     translation: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     scale: float = 1.0
+    time_scale: float = 1.0
 
     def __post_init__(self):
         rotation, translation = np.asarray(self.rotation, float), np.asarray(self.translation, float)
@@ -289,6 +303,7 @@ class Frame:
         object.__setattr__(self, "rotation", rotation)
         object.__setattr__(self, "translation", translation)
         object.__setattr__(self, "scale", float(self.scale))
+        object.__setattr__(self, "time_scale", float(self.time_scale))
 
     def points(self, p: np.ndarray) -> np.ndarray:
         """(..., 3) positions in recording units → (..., 3) ttjax frame, m."""
@@ -298,12 +313,16 @@ class Frame:
         """(..., 3) displacements or velocities in recording units → ttjax frame, m (or m/s)."""
         return self.scale * np.asarray(v, float) @ self.rotation.T
 
+    def velocities(self, v: np.ndarray) -> np.ndarray:
+        """(..., 3) velocities in recording units per recording time unit → ttjax frame, m/s."""
+        return self.vectors(v) / self.time_scale
+
     def directions(self, n: np.ndarray) -> np.ndarray:
         """(..., 3) unitless directions (normals) → ttjax frame."""
         return np.asarray(n, float) @ self.rotation.T
 
 
-_FRAME_KEYS = ("units", "axes", "rotation", "translation", "left_handed", "table")
+_FRAME_KEYS = ("units", "time_units", "axes", "rotation", "translation", "left_handed", "table")
 _TABLE_KEYS = ("center", "toward_robot", "up", "height")
 _AXIS = re.compile(r"^([+-]?)([xyz])$")
 
@@ -327,6 +346,7 @@ def frame_from_dict(
 
     Keys (all optional; none gives the identity):
       units: ``"m"`` (default), ``"cm"`` or ``"mm"``, the recording's length unit.
+      time_units: ``"s"`` (default), ``"ms"``, ``"us"`` or ``"ns"``, the unit of the recording's times.
       axes: three axis names such as ``["-y", "x", "z"]``: ttjax x, y, z are these recording axes.
       rotation: a 3×3 matrix (list of rows) instead of ``axes``; ``p_ttjax = rotation @ p_rec`` (+ offset).
       translation: where the recording's origin lies in the ttjax frame, m.
@@ -341,10 +361,8 @@ def frame_from_dict(
     """
     err = lambda key, reason: DataError(source, reason, field=key)
     _check_keys(data, _FRAME_KEYS, "", err)
-    units = data.get("units", "m")
-    if units not in UNITS:
-        raise err("units", f"unknown unit {units!r} (use one of {', '.join(map(repr, UNITS))})")
-    scale = UNITS[units]
+    scale = _unit(data, "units", UNITS, err)
+    time_scale = _unit(data, "time_units", TIME_UNITS, err)
     left_handed = data.get("left_handed", False)
     if not isinstance(left_handed, bool):
         raise err("left_handed", f"expected true or false, got {left_handed!r}")
@@ -364,7 +382,15 @@ def frame_from_dict(
             rotation = np.eye(3)
         translation = _vector(data.get("translation", [0.0, 0.0, 0.0]), "translation", err)
         _check_rotation(rotation, "axes" if "axes" in data else "rotation", left_handed, err)
-    return Frame(rotation=rotation, translation=translation, scale=scale)
+    return Frame(rotation=rotation, translation=translation, scale=scale, time_scale=time_scale)
+
+
+def _unit(data: Mapping[str, Any], key: str, units: Mapping[str, float], err) -> float:
+    """The scale of the unit named at ``key`` (the first of ``units`` where absent)."""
+    name = data.get(key, next(iter(units)))
+    if not isinstance(name, str) or name not in units:
+        raise err(key, f"unknown unit {name!r} (use one of {', '.join(map(repr, units))})")
+    return units[name]
 
 
 def _check_keys(data: Any, known: Sequence[str], prefix: str, err) -> None:
@@ -553,9 +579,11 @@ def make_trials(
 
 def _read_csv(path: Path) -> list[_Raw]:
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            delimiter = _csv_delimiter(f)
+            f.seek(0)
             header, header_line, lines, cells = None, 0, [], []
-            reader = csv.reader(f)
+            reader = csv.reader(f, delimiter=delimiter)
             for fields in reader:
                 if not any(c.strip() for c in fields) or fields[0].lstrip().startswith("#"):
                     continue
@@ -584,10 +612,31 @@ def _read_csv(path: Path) -> list[_Raw]:
     ids = np.asarray(columns.pop("trial"))
     for k in np.flatnonzero(ids == ""):
         raise DataError(path, "missing trial id", row=int(rows[k]), field="trial")
-    values = {
-        name: _parse_floats(path, col, ids, rows, name, name in REQUIRED_COLUMNS) for name, col in columns.items()
-    }
+    decimal_comma = delimiter != ","  # then a comma in a number can only be a decimal comma
+    values = {}
+    for name, col in columns.items():
+        required = name in REQUIRED_COLUMNS
+        numbers = [c.replace(",", ".") for c in col] if decimal_comma else col
+        text = None if required else next((k for k, c in enumerate(numbers) if c and not _is_number(c)), None)
+        if text is None:
+            values[name] = _parse_floats(path, numbers, col, ids, rows, name, required)
+        else:
+            warnings.warn(
+                f"{path}: column {name!r} is not numeric (row {rows[text]}: {col[text]!r}); ignored", stacklevel=3
+            )
     return _split_flat(path, ids, rows, values)
+
+
+def _csv_delimiter(lines: Iterable[str]) -> str:
+    """The delimiter of the header (the first line with content that is not a ``#`` comment): the one of
+    ``,``, ``;`` and tab that splits it into the most required columns, then the most columns."""
+    header = next((line for line in lines if line.strip() and not line.lstrip().startswith("#")), "")
+
+    def score(delimiter: str) -> tuple[int, int]:
+        names = [c.strip().lower() for c in next(csv.reader([header], delimiter=delimiter), [])]
+        return sum(c in names for c in REQUIRED_COLUMNS), len(names)
+
+    return max(",;\t", key=score)
 
 
 def _csv_header(path: Path, fields: list[str], line: int) -> list[str]:
@@ -623,9 +672,16 @@ def _is_number(text: str) -> bool:
 
 
 def _parse_floats(
-    path: Path, cells: list[str], ids: np.ndarray, rows: np.ndarray, field: str, required: bool
+    path: Path,
+    cells: list[str],
+    text: list[str],
+    ids: np.ndarray,
+    rows: np.ndarray,
+    field: str,
+    required: bool,
 ) -> np.ndarray:
-    """Text cells → floats; an empty cell is NaN in an extra column and an error in a required one."""
+    """Cells → floats (``text``: the cells as in the file, for errors); an empty cell is NaN in an extra
+    column and an error in a required one."""
     if not required:
         cells = [c if c else "nan" for c in cells]
     try:
@@ -634,7 +690,7 @@ def _parse_floats(
         pass
     for k, cell in enumerate(cells):
         if not _is_number(cell):
-            reason = "missing value" if not cell else f"not a number: {cell!r}"
+            reason = "missing value" if not cell else f"not a number: {text[k]!r}"
             raise DataError(path, reason, trial=str(ids[k]), row=int(rows[k]), field=field)
     raise AssertionError("unreachable")
 
@@ -706,6 +762,9 @@ def _trial_ids(path: Path, a: np.ndarray) -> np.ndarray:
     raise DataError(path, f"trial ids must be integers or strings, got dtype {a.dtype}", field="trial")
 
 
+_MAT_HINT = "; name the time and position variables with variables=(TIME, BALL) or ttjax fit --mat-vars TIME,BALL"
+
+
 def _read_mat(path: Path, variables: tuple[str, str]) -> list[_Raw]:
     import h5py
 
@@ -725,7 +784,7 @@ def _read_mat(path: Path, variables: tuple[str, str]) -> list[_Raw]:
     for var in variables:
         if var not in data:
             found = ", ".join(k for k in data if not k.startswith("__")) or "none"
-            raise DataError(path, f"no variable {var!r} (variables: {found})", field=var)
+            raise DataError(path, f"no variable {var!r} (variables: {found}){_MAT_HINT}", field=var)
         value = data[var]
         cells.append(list(value.ravel(order="F")) if value.dtype == object else [value])
     return _mat_trials(path, variables, *cells)
@@ -740,7 +799,7 @@ def _read_mat73(path: Path, variables: tuple[str, str]) -> list[_Raw]:
         for var in variables:
             if var not in f:
                 found = ", ".join(k for k in f if not k.startswith("#")) or "none"
-                raise DataError(path, f"no variable {var!r} (variables: {found})", field=var)
+                raise DataError(path, f"no variable {var!r} (variables: {found}){_MAT_HINT}", field=var)
             obj = f[var]
             if not isinstance(obj, h5py.Dataset):
                 raise DataError(path, "expected a cell array or a matrix, found a struct", field=var)
@@ -904,22 +963,56 @@ def _check_trial(path: str | Path, raw: _Raw) -> None:
 
 
 def _check_units(path: str | Path, raw: _Raw) -> None:
-    median = float(np.median(np.abs(raw.pos)))
-    if median > MILLIMETRE_HINT:
+    """Times in seconds and positions in metres, else a ``DataError`` that names the likely unit."""
+    if len(raw.t) < 2:
+        return
+    step = float(np.median(np.diff(raw.t)))
+    if step > MAX_SAMPLE_INTERVAL:
+        unit = _nearest_unit(TYPICAL_SAMPLE_INTERVAL / step, TIME_UNITS)
         raise DataError(
             path,
-            f"positions look like millimetres (median |coordinate| {median:.4g} as metres); "
-            "set units = 'mm' in the frame config",
+            f"times look like {_UNIT_NAMES[unit]} (as seconds, the median sample interval would be {step:.4g} s,"
+            f" slower than any ball tracker); set time_units = {unit!r} in the frame config",
+            trial=raw.name,
+            row=int(raw.rows[0]),
+            field="t",
+        )
+    median = float(np.median(np.abs(raw.pos)))
+    if median > MILLIMETRE_HINT:
+        speed = float(np.median(np.linalg.norm(np.diff(raw.pos, axis=0), axis=-1) / np.diff(raw.t)))
+        # Distances and speeds each suggest a scale; their geometric mean is robust to an unusual origin.
+        unit = _nearest_unit(math.sqrt(TYPICAL_DISTANCE / median * TYPICAL_SPEED / max(speed, 1e-300)), UNITS)
+        raise DataError(
+            path,
+            f"positions look like {_UNIT_NAMES[unit]} (as metres, the median |coordinate| would be {median:.4g} m"
+            f" and the median speed {speed:.4g} m/s); set units = {unit!r} in the frame config",
             trial=raw.name,
             row=int(raw.rows[0]),
             field="x,y,z",
         )
 
 
+_UNIT_NAMES = {
+    "m": "metres",
+    "cm": "centimetres",
+    "mm": "millimetres",
+    "s": "seconds",
+    "ms": "milliseconds",
+    "us": "microseconds",
+    "ns": "nanoseconds",
+}
+
+
+def _nearest_unit(scale: float, units: Mapping[str, float]) -> str:
+    """The unit of ``units`` (name → SI scale) nearest ``scale`` in log scale, the SI unit excluded."""
+    return min((u for u in units if units[u] != 1.0), key=lambda u: abs(math.log(units[u] / scale)))
+
+
 def _transform(path: str | Path, raw: _Raw, frame: Frame) -> None:
-    """Positions and the known vector-valued extras of ``raw`` into the ttjax frame (in place)."""
+    """Time, positions and the known vector-valued extras of ``raw`` into the ttjax frame (in place)."""
+    raw.t = frame.time_scale * raw.t
     raw.pos = frame.points(raw.pos)
-    kinds = [(c, frame.points) for c in POINT_COLUMNS] + [(c, frame.vectors) for c in VECTOR_COLUMNS]
+    kinds = [(c, frame.points) for c in POINT_COLUMNS] + [(c, frame.velocities) for c in VECTOR_COLUMNS]
     kinds += [(c, frame.directions) for c in DIRECTION_COLUMNS]
     for columns, apply in kinds:
         present = [c for c in columns if c in raw.extra]
