@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -62,12 +61,8 @@ def test_example_fixture_is_a_bouncing_ball_set(example):
         assert TableParams().y_net < tr.pos[j, 1] < TableParams().y_edge  # on the robot's court
 
 
-def test_example_fixture_matches_its_generator(tmp_path):
-    script = Path(__file__).parent / "data" / "make_example_trials.py"
-    spec = importlib.util.spec_from_file_location("make_example_trials", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    out = module.main(tmp_path / "regenerated.csv")
+def test_example_fixture_matches_its_generator(tmp_path, example_generator):
+    out = example_generator.main(tmp_path / "regenerated.csv")
     assert out.read_bytes() == io.example_trials_path().read_bytes()
 
 

@@ -5,7 +5,9 @@ filter's model (``ttjax.sysid``) or through rollouts of the simulator's own step
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
@@ -25,7 +27,14 @@ _SYMBOLS = {
 
 _DATA = typer.Argument(..., help="Trial files (.csv, .npz, .mat, .h5).")
 _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
-_CONFIG = typer.Option(None, "--config", help="Frame TOML of the recording (ttjax.io.load_frame).")
+_CONFIG = typer.Option(
+    None,
+    "--config",
+    help="Frame TOML of the recording (ttjax.io.load_frame): its axes, origin, units and time_units.",
+)
+_MAT_VARS = typer.Option(
+    "time,ball", "--mat-vars", help="Names of the time and position variables in .mat files, as TIME,BALL."
+)
 _PARAMS = typer.Option(None, "--params", help="Base parameters TOML/JSON (start and fixed values).")
 _ESTIMATE = typer.Option(
     None,
@@ -50,6 +59,7 @@ def fit(
     data: list[Path] = _DATA,
     model: str = _MODEL,
     config: Path | None = _CONFIG,
+    mat_vars: str = _MAT_VARS,
     params: Path | None = _PARAMS,
     estimate: str | None = _ESTIMATE,
     engine: str = _ENGINE,
@@ -68,22 +78,28 @@ def fit(
     from ttjax.params import Params, ParamsError, load_params, save_params
 
     console = Console()
+    variables = tuple(v.strip() for v in mat_vars.split(","))
+    if len(variables) != 2 or not all(variables):
+        _fail(console, f"--mat-vars: expected two names TIME,BALL, got {mat_vars!r}")
+    caught: list[warnings.WarningMessage] = []
+    error = None
     try:
         base = load_params(params) if params is not None else Params()
-        with console.status("loading trials"):
-            trials = load_many(data, frame=config)
+        with console.status("loading trials"), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            trials = load_many(data, frame=config, variables=variables)
     except (DataError, ParamsError) as e:
-        console.print(f"[red]error:[/red] {e}", highlight=False)
-        raise typer.Exit(2) from None
+        error = e
+    for w in caught:  # the loader's warnings (ignored text columns, dropped trials), on one line each
+        _say(console, "[yellow]warning:[/yellow]", str(w.message))
+    if error is not None:
+        _fail(console, str(error))
     if model not in ("flight", "bounce", "racket", "all"):
-        console.print(f"[red]error:[/red] --model: unknown {model!r} (expected flight, bounce, racket or all)")
-        raise typer.Exit(2)
+        _fail(console, f"--model: unknown {model!r} (expected flight, bounce, racket or all)")
     if engine not in ("direct", "rollout"):
-        console.print(f"[red]error:[/red] --engine: unknown {engine!r} (expected direct or rollout)")
-        raise typer.Exit(2)
+        _fail(console, f"--engine: unknown {engine!r} (expected direct or rollout)")
     if not dt > 0:
-        console.print(f"[red]error:[/red] --dt: must be positive, got {dt}")
-        raise typer.Exit(2)
+        _fail(console, f"--dt: must be positive, got {dt}")
 
     from ttjax import sysid
 
@@ -91,8 +107,7 @@ def fit(
     try:
         resolved = sysid._resolve(model, names)
     except ValueError as e:
-        console.print(f"[red]error:[/red] --{e}", highlight=False)
-        raise typer.Exit(2) from None
+        _fail(console, f"--{e}")
     with console.status(f"fitting {trials.n_trials} trials (model {model!r}, {engine}; the first run compiles)"):
         if engine == "rollout":
             from ttjax.sim.calibrate import calibrate
@@ -139,6 +154,19 @@ def fit(
             record["prediction_error"] = _plots(trials, result, base, out)
     (out / "fit.json").write_text(json.dumps(record, indent=2) + "\n")
     console.print(f"wrote {out / 'params.toml'}, {out / 'fit.json'}" + (", plots" if plots else ""))
+
+
+def _say(console, label: str, message: str) -> None:
+    """``label`` and ``message`` on one line: never wrapped, and ``[...]`` in the message is text, not markup."""
+    from rich.markup import escape
+
+    console.print(f"{label} {escape(message)}", highlight=False, soft_wrap=True)
+
+
+def _fail(console, message: str) -> NoReturn:
+    """Report a bad input as one line and exit with status 2."""
+    _say(console, "[red]error:[/red]", message)
+    raise typer.Exit(2)
 
 
 def _plots(trials, result, base, out: Path) -> dict:
