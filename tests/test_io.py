@@ -412,6 +412,8 @@ def test_frame_config_declares_time_and_length_units(tmp_path, example):
         io.load_trials(path)
     with pytest.raises(DataError, match="set units = 'mm' in the frame config"):
         io.load_trials(path, frame=_write(tmp_path / "ms.toml", 'time_units = "ms"\n'))
+    with pytest.raises(DataError, match=r"field 't': median sample interval 1\.667e-05 s, faster than any ball"):
+        io.load_trials(io.example_trials_path(), frame=tmp_path / "ms.toml")  # the example is in seconds
     got = io.load_trials(path, frame=_write(tmp_path / "frame.toml", 'units = "mm"\ntime_units = "ms"\n'))
     _assert_same(got, example, atol=1e-12)
     for tr, ref in zip(got, example, strict=True):

@@ -88,6 +88,7 @@ MILLIMETRE_HINT = 20.0  # m; a median |coordinate| above this is not a table ten
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MAX_SAMPLE_INTERVAL = 0.2  # s; a median step above this is no ball tracker's clock in seconds (below 5 Hz)
+MIN_SAMPLE_INTERVAL = 5e-5  # s; nor is one below this (above 20 kHz)
 TYPICAL_SAMPLE_INTERVAL = 0.004  # s (250 Hz, between 60 Hz cameras and 1 kHz trackers): names the time unit
 TYPICAL_DISTANCE = 1.0  # m, median |coordinate| of a table tennis scene in the ttjax frame
 TYPICAL_SPEED = 5.0  # m/s, median ball speed; with TYPICAL_DISTANCE it names the length unit
@@ -973,6 +974,15 @@ def _check_units(path: str | Path, raw: _Raw) -> None:
             path,
             f"times look like {_UNIT_NAMES[unit]} (as seconds, the median sample interval would be {step:.4g} s,"
             f" slower than any ball tracker); set time_units = {unit!r} in the frame config",
+            trial=raw.name,
+            row=int(raw.rows[0]),
+            field="t",
+        )
+    if step < MIN_SAMPLE_INTERVAL:
+        raise DataError(
+            path,
+            f"median sample interval {step:.4g} s, faster than any ball tracker; are the times in seconds?"
+            " (check time_units in the frame config)",
             trial=raw.name,
             row=int(raw.rows[0]),
             field="t",
