@@ -378,10 +378,17 @@ def _example_csv(
 
 @pytest.mark.parametrize(
     ("delimiter", "decimal", "encoding"),
-    [(",", ".", "utf-8-sig"), (";", ".", "utf-8"), (";", ",", "utf-8-sig"), ("\t", ",", "utf-8")],
+    [
+        (",", ".", "utf-8-sig"),
+        (";", ".", "utf-8"),
+        (";", ",", "utf-8-sig"),
+        ("\t", ",", "utf-8"),
+        ("\t", ".", "utf-16"),
+    ],
 )
 def test_spreadsheet_csv_dialects_load(tmp_path, example, delimiter, decimal, encoding):
-    """Excel's "CSV UTF-8" (a byte-order mark), ';'-separated CSV with decimal commas, tab-separated text."""
+    """Excel's "CSV UTF-8" (a byte-order mark), ';'-separated CSV with decimal commas, tab-separated text,
+    UTF-16 "Unicode text"."""
     path = _example_csv(tmp_path / "sheet.csv", example, delimiter=delimiter, decimal=decimal, encoding=encoding)
     _assert_same(io.load_trials(path), example, atol=0)
 
@@ -477,6 +484,31 @@ def test_unreadable_files_raise_data_error(tmp_path, name):
         path.write_bytes(b"")
     with pytest.raises(DataError, match=str(path)):
         io.load_trials(path)
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "row", "words"),
+    [
+        (
+            "latin1.csv",
+            "trial,t,x,y,z,note\na,0,0.1,-3,-0.5,\na,0.02,0.1,-2.9,-0.5,\na,0.03,0.1,-2.8,-0.5,tiré\n".encode("cp1252"),
+            4,
+            "not UTF-8 text (byte 0xe9); save it as CSV UTF-8",
+        ),
+        ("book.csv", b"PK\x03\x04\x14\x00\x06\x00\x08\x00\x00\x00!\x00", None, "a binary file, not CSV text"),
+        ("folder.csv", None, None, "a folder, not a trial file"),
+    ],
+)
+def test_files_that_are_not_csv_text(tmp_path, name, data, row, words):
+    """A Windows "CSV" export in cp1252, a workbook saved with a .csv name, a folder."""
+    path = tmp_path / name
+    if data is None:
+        path.mkdir()
+    else:
+        path.write_bytes(data)
+    with pytest.raises(DataError) as info:
+        io.load_trials(path)
+    assert (info.value.file, info.value.row) == (str(path), row) and words in str(info.value)
 
 
 def test_isolated_jumps_are_kept_but_flagged(tmp_path, example):

@@ -15,8 +15,8 @@ File layouts (positions are ball centres, time in seconds; trial ids are strings
   ignored with a warning. Rows of one trial are contiguous and in time order. Blank lines and lines
   starting with ``#`` are skipped. ``row`` in errors is the 1-based line number. The delimiter is the one
   of ``,``, ``;`` and tab that splits the header into the required columns (a spreadsheet's "CSV" in many
-  locales is ``;``-separated with decimal commas, which are then read too); a UTF-8 byte-order mark, as
-  Excel's "CSV UTF-8" writes, is skipped.
+  locales is ``;``-separated with decimal commas, which are then read too). The text is UTF-8, with or
+  without the byte-order mark of Excel's "CSV UTF-8", or UTF-16 with its byte-order mark.
 - **NPZ** ``.npz``: the CSV's columns as 1-D arrays of one common length N (``trial`` of ints or strings,
   ``t``, ``x``, ``y``, ``z`` and any extras), rows of a trial contiguous. ``row`` is the 1-based index into
   the arrays.
@@ -44,6 +44,7 @@ Importing this module does not import JAX. ``Trials`` is a JAX pytree (arrays ar
 
 from __future__ import annotations
 
+import codecs
 import csv
 import dataclasses
 import functools
@@ -513,6 +514,8 @@ def load_trials(
     Raises: ``DataError`` naming file, trial, row and field for anything malformed.
     """
     path = Path(path)
+    if path.is_dir():
+        raise DataError(path, "a folder, not a trial file (give the files, e.g. folder/*.csv)")
     if frame is not None and not isinstance(frame, Frame):
         frame = load_frame(frame, table=table)
     readers = {".csv": _read_csv, ".npz": _read_npz, ".h5": _read_h5, ".hdf5": _read_h5}
@@ -580,7 +583,12 @@ def make_trials(
 
 def _read_csv(path: Path) -> list[_Raw]:
     try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+        utf16 = head.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE))  # Excel's "Unicode text"
+        if b"\0" in head and not utf16:
+            raise DataError(path, _BINARY)
+        with open(path, newline="", encoding="utf-16" if utf16 else "utf-8-sig") as f:
             delimiter = _csv_delimiter(f)
             f.seek(0)
             header, header_line, lines, cells = None, 0, [], []
@@ -603,7 +611,7 @@ def _read_csv(path: Path) -> list[_Raw]:
     except OSError as e:
         raise DataError(path, f"cannot read ({e.strerror})") from None
     except UnicodeDecodeError:
-        raise DataError(path, "not a text file (cannot decode as UTF-8)") from None
+        raise _not_utf8(path, path.read_bytes()) from None
     if header is None:
         raise DataError(path, "empty file (expected a header line trial,t,x,y,z and data rows)")
     if not cells:
@@ -626,6 +634,19 @@ def _read_csv(path: Path) -> list[_Raw]:
                 f"{path}: column {name!r} is not numeric (row {rows[text]}: {col[text]!r}); ignored", stacklevel=3
             )
     return _split_flat(path, ids, rows, values)
+
+
+_BINARY = "a binary file, not CSV text (a spreadsheet workbook? save it as CSV UTF-8)"
+
+
+def _not_utf8(path: Path, data: bytes) -> DataError:
+    """The error for a file ``data`` that is not UTF-8 text, naming the line of the first bad byte."""
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        return DataError(path, f"not UTF-8 text (byte 0x{data[e.start]:02x}); save it as CSV UTF-8", row=line)
+    return DataError(path, "not UTF-8 text; save it as CSV UTF-8")
 
 
 def _csv_delimiter(lines: Iterable[str]) -> str:
