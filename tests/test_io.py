@@ -570,6 +570,12 @@ def test_frame_config_maps_a_table_centred_mm_recording_back(tmp_path, example, 
     np.testing.assert_allclose(got.extra["rny"][m], 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("field", ["scale", "time_scale"])
+def test_frame_scales_must_be_positive(field):
+    with pytest.raises(ValueError, match=f"Frame: {field} must be a positive number, got -0.001"):
+        io.Frame(**{field: -0.001})
+
+
 def test_partial_racket_columns_cannot_be_transformed(tmp_path):
     path = _write(tmp_path / "racket.csv", "trial,t,x,y,z,rx,ry\n" + "".join(r[:-1] + ",0,0\n" for r in _rows(12)))
     assert set(io.load_trials(path).extra) == {"rx", "ry"}  # without a frame they pass through

@@ -85,7 +85,7 @@ REQUIRED_COLUMNS = ("trial", "t", "x", "y", "z")
 POINT_COLUMNS = (("rx", "ry", "rz"),)
 VECTOR_COLUMNS = (("rvx", "rvy", "rvz"), ("vx", "vy", "vz"))
 DIRECTION_COLUMNS = (("rnx", "rny", "rnz"),)
-MILLIMETRE_HINT = 20.0  # m; a median |coordinate| above this is not a table tennis scene in metres
+MILLIMETRE_HINT = 20.0  # m; a median |coordinate| above this is not a table tennis scene in metres (cm or mm)
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MAX_SAMPLE_INTERVAL = 0.2  # s; a median step above this is no ball tracker's clock in seconds (below 5 Hz)
@@ -304,8 +304,11 @@ class Frame:
             )
         object.__setattr__(self, "rotation", rotation)
         object.__setattr__(self, "translation", translation)
-        object.__setattr__(self, "scale", float(self.scale))
-        object.__setattr__(self, "time_scale", float(self.time_scale))
+        for name in ("scale", "time_scale"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"Frame: {name} must be a positive number, got {value}")
+            object.__setattr__(self, name, value)
 
     def points(self, p: np.ndarray) -> np.ndarray:
         """(..., 3) positions in recording units → (..., 3) ttjax frame, m."""
