@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -29,7 +30,7 @@ def sweep(
 ) -> None:
     """Grid or random sweep over players, ball guns, noise, spin, model mismatch, re-planning, goal, T_land and
     seeds. Writes one Parquet file per chunk (resumable), a summary CSV/JSON and plots."""
-    from ttjax.sim.sweep import SweepError, load_sweep, plan_chunks, run_sweep
+    from ttjax.sim.sweep import SweepError, check_destination, load_sweep, plan_chunks, run_sweep
 
     paths = configs or [None]
     if out is not None and len(paths) > 1:
@@ -37,10 +38,12 @@ def sweep(
         raise typer.Exit(2)
     try:
         cfgs = [load_sweep(p, trials, chunk) for p in paths]  # every config is validated before anything runs
+        dests = [Path(c.out) if out is None else out for c in cfgs]
+        for cfg, dest in zip(cfgs, dests, strict=True):
+            check_destination(cfg, dest)
     except SweepError as e:
         typer.echo(f"ttjax sweep: {e}", err=True)
         raise typer.Exit(2) from None
-    dests = [Path(c.out) if out is None else out for c in cfgs]
     for cfg, dest in zip(cfgs, dests, strict=True):
         chunks = plan_chunks(cfg)
         typer.echo(
@@ -57,5 +60,47 @@ def sweep(
         except SweepError as e:
             typer.echo(f"ttjax sweep: {e}", err=True)
             raise typer.Exit(2) from None
-        summary = (dest / "summary.csv").read_text().splitlines()
-        typer.echo("\n".join(summary[:40]))
+        print_summary(json.loads((dest / "summary.json").read_text()), f"sweep {cfg.name}", dest, plots)
+
+
+MAX_TABLE_ROWS = 40
+"""Conditions printed to the terminal (all of them are in summary.csv)."""
+
+
+def _rate(r: dict) -> str:
+    return f"{100 * r['return_rate']:.0f} % [{100 * r['return_rate_lo']:.0f}, {100 * r['return_rate_hi']:.0f}]"
+
+
+def _mm(x: float) -> str:
+    return "–" if x != x else f"{1000 * x:.1f}"
+
+
+def print_summary(rows: list[dict], title: str, dest: Path, plots: bool = True) -> None:
+    """Print a sweep's summary rows as a table (return rate with its Wilson 95 % interval per condition)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    players = len({r["player"] for r in rows}) > 1
+    seeds = len({r["seed"] for r in rows}) > 1
+    table = Table(title=title, title_justify="left")
+    table.add_column("condition")
+    if players:
+        table.add_column("player")
+    if seeds:
+        table.add_column("seed", justify="right")
+    for name in ("trials", "valid", "hit", "returned", "return rate (95 % CI)", "net", "out", "missed"):
+        table.add_column(name, justify="right")
+    table.add_column("hit offset (mm)", justify="right")
+    table.add_column("replans", justify="right")
+    table.add_column("limit / torque viol.", justify="right")
+    for r in rows[:MAX_TABLE_ROWS]:
+        cells = [r["label"]] + ([r["player"]] if players else []) + ([str(r["seed"])] if seeds else [])
+        cells += [str(r[k]) for k in ("trials", "valid", "hit", "returned")]
+        cells += [_rate(r)] + [str(r[k]) for k in ("net", "out", "missed")]
+        cells += [_mm(r["mean_hit_offset"]), f"{r['mean_replans']:.1f}"]
+        cells += [f"{r['limit_violations']} / {r['torque_violations']}"]
+        table.add_row(*cells)
+    console = Console()
+    console.print(table)
+    more = f"{len(rows) - MAX_TABLE_ROWS} more conditions and " if len(rows) > MAX_TABLE_ROWS else ""
+    console.print(f"{more}every column in {dest / 'summary.csv'}" + (f"; plots: {dest}/*.png" if plots else ""))

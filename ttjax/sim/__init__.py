@@ -68,6 +68,6 @@ def batch_conditions(conds: list[Conditions]) -> Conditions:
 
 def trial_keys(seed: int, n: int, start: int = 0) -> jax.Array:
     """Keys of trials start … start+n−1 of a seed: trial i's key is fold_in(PRNGKey(seed), i), so results do
-    not depend on how trials are chunked."""
+    not depend on how trials are chunked (``seed`` and ``start`` may be traced)."""
     base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(start, start + n))
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(start + jnp.arange(n))

@@ -22,7 +22,23 @@ import jax.numpy as jnp
 from ttjax.filter import FilterConfig
 from ttjax.params import Params
 
-__all__ = ["SimConfig", "Conditions", "GUN_SIDES", "gun_mean", "INIT_POSTURES", "make_conditions"]
+__all__ = [
+    "SimConfig",
+    "Conditions",
+    "GUN_SIDES",
+    "gun_mean",
+    "INIT_POSTURES",
+    "make_conditions",
+    "MAX_DURATION",
+    "MAX_TICKS",
+]
+
+MAX_DURATION = 60.0
+"""Longest simulated time per trial, s: a strike and its return take about 2 s (a return still in the air at
+the end is flown on to its landing), so a longer trial only costs run time, which grows linearly with it."""
+
+MAX_TICKS = 100_000
+"""Most control ticks per trial (duration / dt): a finer tick only costs run time, linear in the ticks."""
 
 Estimator = Literal["true", "ekf"]
 
@@ -133,8 +149,22 @@ class SimConfig:
         for name in ("dt", "duration", "camera_rate", "check_rate", "kp", "kd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.duration > MAX_DURATION:
+            raise ValueError(
+                f"duration: at most {MAX_DURATION:g} s per trial (a strike takes ~2 s), got {self.duration:g}"
+            )
+        if not 1 <= self.duration / self.dt <= MAX_TICKS:
+            raise ValueError(
+                f"dt: duration / dt must be 1 to {MAX_TICKS} ticks, got {self.duration:g} / {self.dt:g}"
+                f" = {self.duration / self.dt:.3g}"
+            )
         if self.n_obs_start < 1:
             raise ValueError(f"n_obs_start: must be >= 1, got {self.n_obs_start}")
+        if self.n_obs_start > self.duration * self.camera_rate:
+            raise ValueError(
+                f"n_obs_start: at most the {self.duration * self.camera_rate:.0f} camera frames of a trial"
+                f" (duration x camera_rate), got {self.n_obs_start}"
+            )
         if self.camera_rate * self.dt > 1:
             raise ValueError(f"camera_rate: at most one observation per tick (<= {1 / self.dt} Hz)")
 

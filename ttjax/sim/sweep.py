@@ -8,7 +8,8 @@ Config (TOML; every key optional, unknown keys are errors naming the key)::
     samples = 8              # random mode only: number of conditions
     trials = 32              # balls per condition (trial i of a seed is the same ball in every condition:
                              #   common random numbers, as in [K18] Table 2)
-    chunk = 64               # trials per compiled batch and per Parquet file
+    chunk = 64               # at most this many trials per compiled batch and per Parquet file (a player ×
+                             #   estimator group of G trials is cut into ceil(G / chunk) near-equal chunks)
     seed = 0                 # seed of the random-mode draws
     out = "sweep-results/default"
 
@@ -40,12 +41,14 @@ Config (TOML; every key optional, unknown keys are errors naming the key)::
 Outputs in ``out``: ``chunk-NNNNN.parquet`` (one per chunk, written to a temporary name and renamed, so a
 file exists only when complete), ``manifest.json`` (config fingerprint, conditions, finished chunks), and
 after the run ``summary.csv`` / ``summary.json`` (return rate per condition with a Wilson 95 % interval) and
-PNG plots. Re-running the same config in the same folder skips finished chunks: a killed sweep resumes
-with nothing lost or duplicated.
+PNG plots, each written atomically too. Re-running the same config in the same folder skips finished chunks:
+a killed sweep resumes with nothing lost or duplicated. A run holds ``out/.lock`` (an advisory lock holding
+its pid, released by the OS when the process dies), so a second run into the same folder is refused.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
@@ -59,11 +62,41 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SweepError", "SweepConfig", "load_sweep", "parse_sweep", "plan_chunks", "run_sweep", "summarize", "wilson"]
+__all__ = [
+    "SweepError",
+    "SweepConfig",
+    "load_sweep",
+    "parse_sweep",
+    "plan_chunks",
+    "chunk_inputs",
+    "condition_labels",
+    "landing_figure",
+    "check_destination",
+    "folder_lock",
+    "run_sweep",
+    "read_results",
+    "summarize",
+    "wilson",
+]
 
 
 MAX_CACHED_SIMULATORS = 12
 """Compiled simulators a ``run_sweep`` cache keeps (one per player × estimator × [sim] settings)."""
+
+MAX_CONDITIONS = 100_000
+"""Most conditions in one sweep (grid product or random samples)."""
+
+MAX_TRIALS = 10_000_000
+"""Most trials (conditions × trials per condition) in one sweep: the chunk plan is held in memory."""
+
+MAX_CHUNK = 10_000
+"""Most trials per chunk: a batch's memory and its host-side setup grow linearly with its trials."""
+
+CHUNK_LAYOUT = 2
+"""Version of ``plan_chunks``' layout, part of the fingerprint: a folder chunked otherwise is not resumed."""
+
+LOCK_NAME = ".lock"
+"""The lock file a running sweep holds in its output folder."""
 
 
 class SweepError(ValueError):
@@ -231,8 +264,8 @@ def parse_sweep(data: dict) -> SweepConfig:
             raise SweepError(f"sweep.{k}: expected {typ.__name__}, got {sw[k]!r}")
     mode = _choice(("grid", "random"))("sweep.mode", sw.get("mode", "grid"))
     trials = int(_check_number("sweep.trials", sw.get("trials", 32), lo=1, integer=True))
-    chunk = int(_check_number("sweep.chunk", sw.get("chunk", 64), lo=1, integer=True))
-    samples = int(_check_number("sweep.samples", sw.get("samples", 8), lo=1, integer=True))
+    chunk = int(_check_number("sweep.chunk", sw.get("chunk", 64), lo=1, hi=MAX_CHUNK, integer=True))
+    samples = int(_check_number("sweep.samples", sw.get("samples", 8), lo=1, hi=MAX_CONDITIONS, integer=True))
     seed = int(_check_number("sweep.seed", sw.get("seed", 0), lo=0, integer=True))
 
     simd = _check_table("sim", data.get("sim", {}), tuple(_SIM_KEYS))
@@ -259,6 +292,10 @@ def parse_sweep(data: dict) -> SweepConfig:
 
     ax = _check_table("axes", data.get("axes", {}), tuple(AXES))
     values = {k: _axis_values(k, v, mode) for k, v in ax.items()}
+    n_grid = math.prod(len(v) for v in values.values())
+    if mode == "grid" and n_grid > MAX_CONDITIONS:
+        sizes = " x ".join(str(len(v)) for v in values.values())
+        raise SweepError(f"axes: the grid has {sizes} = {n_grid} conditions, at most {MAX_CONDITIONS}")
     if mode == "grid":
         keys = list(values)
         combos = [dict(zip(keys, c, strict=True)) for c in itertools.product(*(values[k] for k in keys))]
@@ -280,7 +317,12 @@ def parse_sweep(data: dict) -> SweepConfig:
         if full["replan_rate"] > 0 and full["replan_rate"] * base.dt > 1.0:
             raise SweepError(f"axes.replan_rate: at most one plan per tick, got {full['replan_rate']} Hz")
         conditions.append(full)
-    text = json.dumps({"data": data}, sort_keys=True, default=str)
+    if len(conditions) * trials > MAX_TRIALS:
+        raise SweepError(
+            f"sweep.trials: {len(conditions)} conditions x {trials} trials = {len(conditions) * trials} trials,"
+            f" at most {MAX_TRIALS} per sweep"
+        )
+    text = json.dumps({"data": data, "layout": CHUNK_LAYOUT}, sort_keys=True, default=str)
     return SweepConfig(
         name=str(sw.get("name", "sweep")),
         mode=mode,
@@ -318,17 +360,53 @@ def load_sweep(path: str | Path | None = None, trials: int | None = None, chunk:
 # Running ------------------------------------------------------------------------------------------------
 
 
+def _batch_size(n_items: int, chunk: int) -> int:
+    """Trials per batch of a group of ``n_items`` trials cut into chunks of at most ``chunk``: the group is
+    cut into ceil(n / chunk) near-equal chunks, so the last one is padded by fewer trials than there are
+    chunks, and never beyond the trials asked."""
+    return math.ceil(n_items / math.ceil(n_items / chunk))
+
+
 def plan_chunks(cfg: SweepConfig) -> list[dict]:
-    """Chunks of (condition, trial) pairs; each chunk shares the static settings (one compiled program)."""
+    """Chunks of (condition, trial) pairs: ``{"static", "items", "batch"}``.
+
+    The pairs of one static group (player × estimator: one compiled program) are cut into chunks of ``batch``
+    = ``_batch_size(G, cfg.chunk)`` ≤ ``cfg.chunk`` pairs (the last may hold fewer); every chunk of a group is
+    simulated as one batch of that size, so a group compiles once.
+    """
     groups: dict[tuple, list[tuple[int, int]]] = {}
     for ci, c in enumerate(cfg.conditions):
         key = tuple(c[k] for k in _STATIC_AXES)
         groups.setdefault(key, []).extend((ci, i) for i in range(cfg.trials))
     chunks = []
     for key, items in groups.items():
-        for s in range(0, len(items), cfg.chunk):
-            chunks.append({"static": dict(zip(_STATIC_AXES, key, strict=True)), "items": items[s : s + cfg.chunk]})
+        batch = _batch_size(len(items), cfg.chunk)
+        static = dict(zip(_STATIC_AXES, key, strict=True))
+        for s in range(0, len(items), batch):
+            chunks.append({"static": static, "items": items[s : s + batch], "batch": batch})
     return chunks
+
+
+def chunk_inputs(cfg: SweepConfig, chunk: dict, dtype) -> tuple:
+    """The ``(keys, conditions)`` batch that simulates a chunk of ``plan_chunks``.
+
+    Trial i of a seed gets the key fold_in(PRNGKey(seed), i) whatever its chunk or place in it (the same ball
+    in every condition and every chunking); the batch is padded to ``chunk["batch"]`` by repeating the last
+    trial (padding rows are dropped from the results).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from ttjax.sim import batch_conditions, trial_keys
+
+    items = chunk["items"]
+    pad = items + [items[-1]] * (chunk["batch"] - len(items))
+    per_condition = {c: _conditions_for(cfg, cfg.conditions[c], dtype) for c in dict.fromkeys(c for c, _ in pad)}
+    conds = batch_conditions([per_condition[c] for c, _ in pad])
+    seeds = jnp.asarray([cfg.conditions[c]["seed"] for c, _ in pad])
+    index = jnp.asarray([i for _, i in pad])
+    keys = jax.vmap(lambda seed, i: trial_keys(seed, 1, start=i)[0])(seeds, index)
+    return keys, conds
 
 
 _OPPOSITE = {"left": "right", "centre": "centre", "right": "left"}
@@ -379,14 +457,23 @@ def _conditions_for(cfg: SweepConfig, cond: dict, dtype):
     )
 
 
-def _label(cond: dict) -> str:
-    parts = []
-    for k, (_, default) in AXES.items():
-        if k in ("player", "seed"):
-            continue
-        if cond[k] != default:
-            parts.append(f"{k}={cond[k]}")
-    return ", ".join(parts) or "default"
+def _format_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, (tuple, list)):
+        return "(" + ", ".join(_format_value(x) for x in v) + ")"
+    return str(v)
+
+
+def condition_labels(conditions: tuple[dict, ...] | list[dict]) -> list[str]:
+    """A label per condition naming the value of every axis that varies across the sweep (defaults
+    included), except the player (plots colour by it) and the seed (replicates pool); "all" if none varies."""
+    varying = [
+        k for k in AXES if k not in ("player", "seed") and len({json.dumps(c[k], default=list) for c in conditions}) > 1
+    ]
+    return [", ".join(f"{k}={_format_value(c[k])}" for k in varying) or "all" for c in conditions]
 
 
 def _rows(cfg: SweepConfig, chunk_id: int, items, result) -> dict[str, list]:
@@ -394,11 +481,12 @@ def _rows(cfg: SweepConfig, chunk_id: int, items, result) -> dict[str, list]:
 
     r = {k: np.asarray(v) for k, v in result._asdict().items()}
     n = len(items)
+    labels = condition_labels(cfg.conditions)
     cols: dict[str, Any] = {
         "chunk": [chunk_id] * n,
         "condition": [c for c, _ in items],
         "trial": [i for _, i in items],
-        "label": [_label(cfg.conditions[c]) for c, _ in items],
+        "label": [labels[c] for c, _ in items],
     }
     for k in AXES:
         vals = [cfg.conditions[c][k] for c, _ in items]
@@ -439,6 +527,79 @@ def _manifest(out: Path, cfg: SweepConfig, chunks: list[dict], done: dict) -> No
     _write_atomic(out / "manifest.json", lambda p: p.write_text(json.dumps(body, indent=1, default=list) + "\n"))
 
 
+def _read_manifest(out: Path) -> dict | None:
+    """The manifest of a sweep folder (None if there is none); ``SweepError`` if it is not one."""
+    man = out / "manifest.json"
+    if not man.exists():
+        return None
+    try:
+        body = json.loads(man.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise SweepError(f"{man}: not a readable sweep manifest ({e}); delete it or use a new --out") from None
+    done = body.get("done") if isinstance(body, dict) else None
+    if not isinstance(done, dict) or not all(
+        k.isdigit() and isinstance(v, dict) and v.get("file") == f"chunk-{int(k):05d}.parquet" for k, v in done.items()
+    ):
+        raise SweepError(f"{man}: not a sweep manifest (no valid 'done' table); delete it or use a new --out")
+    return body
+
+
+def check_destination(cfg: SweepConfig, out: str | Path) -> None:
+    """Raise ``SweepError`` if ``out`` cannot take this sweep: it is a file, it holds a corrupt manifest or
+    another sweep's, or another live run holds it. Creates nothing (the CLI checks every folder first)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out}: exists and is not a folder (the output must be a folder)")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SweepError(f"{out}: cannot create the folder, {parent} is a file")
+            break
+    if not out.is_dir():
+        return
+    old = _read_manifest(out)
+    if old is not None and old.get("fingerprint") != cfg.fingerprint:
+        raise SweepError(
+            f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}, this one {cfg.fingerprint});"
+            " use a new --out"
+        )
+    if (out / LOCK_NAME).exists():
+        with folder_lock(out):
+            pass
+
+
+@contextlib.contextmanager
+def folder_lock(out: str | Path):
+    """Hold ``out/.lock`` for the duration of a run: an advisory ``flock`` on a file holding this process's
+    id. Raises ``SweepError`` naming the holder's pid if another run holds it. The OS releases the lock when
+    its process dies, so a lock file left by a killed or crashed run (a dead pid) is simply taken over."""
+    import fcntl
+
+    path = Path(out) / LOCK_NAME
+    try:
+        f = path.open("a+")
+    except OSError as e:
+        raise SweepError(f"{path}: cannot open the lock file ({e.strerror})") from None
+    with f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            pid = f.read().strip() or "unknown"
+            raise SweepError(f"{out}: in use by pid {pid} (another sweep); wait for it or use a new --out") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            f.seek(0)
+            f.truncate()
+            f.flush()
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def run_sweep(
     cfg: SweepConfig,
     out: str | Path | None = None,
@@ -450,77 +611,108 @@ def run_sweep(
 ) -> Path:
     """Run (or resume) a sweep; returns the output folder.
 
-    ``stop_after``: stop after writing that many new chunks (used to test resumption). A folder holding a
-    manifest of a *different* config is refused (``SweepError``). ``cache``: a caller-owned dict in which
-    compiled simulators are kept across calls (e.g. a resumed run in the same process).
+    ``stop_after``: stop after writing that many new chunks (used to test resumption). A folder that is a
+    file, holds a corrupt manifest or a *different* config's, or is held by another live run is refused
+    (``SweepError``, see ``check_destination``). ``cache``: a caller-owned dict in which compiled simulators
+    are kept across calls (e.g. a resumed run in the same process). ``progress``: a progress bar over trials
+    with an ETA, and a notice before each compile.
     """
+    out = Path(cfg.out if out is None else out)
+    check_destination(cfg, out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SweepError(f"{out}: cannot create the output folder ({e.strerror})") from None
+    with folder_lock(out):
+        _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache)
+    return out
+
+
+def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | None, plots: bool, cache: dict):
     import jax
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ttjax.sim import batch_conditions, trial_keys
     from ttjax.sim.config import SimConfig
     from ttjax.sim.loop import make_env, make_simulator
 
-    out = Path(cfg.out if out is None else out)
-    out.mkdir(parents=True, exist_ok=True)
-    man = out / "manifest.json"
-    done: dict[str, dict] = {}
-    if man.exists():
-        old = json.loads(man.read_text())
-        if old.get("fingerprint") != cfg.fingerprint:
-            raise SweepError(f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}); use a new --out")
-        done = old.get("done", {})
+    old = _read_manifest(out)  # read again under the lock
+    if old is not None and old.get("fingerprint") != cfg.fingerprint:
+        raise SweepError(f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}); use a new --out")
     chunks = plan_chunks(cfg)
     # A chunk counts as done only if its file exists (the manifest is written after the rename).
-    done = {k: v for k, v in done.items() if (out / v["file"]).exists()}
+    done = {k: v for k, v in (old or {}).get("done", {}).items() if int(k) < len(chunks) and (out / v["file"]).exists()}
     _manifest(out, cfg, chunks, done)
     todo = [k for k in range(len(chunks)) if str(k) not in done]
     dtype = jax.numpy.result_type(float)
-    cache = {} if cache is None else cache
     simulators: dict = cache.setdefault("simulators", {})
     env_cache: dict = cache.setdefault("envs", {})
     written = 0
 
-    def work(task_advance):
+    def simulator(static: dict):
+        """The jitted simulator of a static group and the batch sizes it has compiled."""
+        scfg = SimConfig(player=static["player"], estimator=static["estimator"], **cfg.sim)
+        skey = (scfg, str(dtype))
+        if skey not in simulators:
+            while len(simulators) >= MAX_CACHED_SIMULATORS:  # keep memory bounded, drop the oldest
+                simulators.pop(next(iter(simulators)))
+            if scfg.kinematic not in env_cache:
+                env_cache[scfg.kinematic] = make_env(scfg)
+            simulators[skey] = (make_simulator(scfg, env_cache[scfg.kinematic]), set())
+        return simulators[skey]
+
+    def work(advance, say):
         nonlocal written
         for k in todo:
             if stop_after is not None and written >= stop_after:
                 return
             ch = chunks[k]
-            st = ch["static"]
-            scfg = SimConfig(player=st["player"], estimator=st["estimator"], **cfg.sim)
-            skey = (scfg,)
-            if skey not in simulators:
-                while len(simulators) >= MAX_CACHED_SIMULATORS:  # keep memory bounded, drop the oldest
-                    simulators.pop(next(iter(simulators)))
-                if scfg.kinematic not in env_cache:
-                    env_cache[scfg.kinematic] = make_env(scfg)
-                simulators[skey] = make_simulator(scfg, env_cache[scfg.kinematic])
-            items = ch["items"]
-            pad = items + [items[-1]] * (cfg.chunk - len(items))
-            conds = batch_conditions([_conditions_for(cfg, cfg.conditions[c], dtype) for c, _ in pad])
-            keys = jax.numpy.stack([trial_keys(cfg.conditions[c]["seed"], 1, start=i)[0] for c, i in pad])
-            result, _ = simulators[skey](keys, conds)
-            table = pa.table(_rows(cfg, k, items, result))
+            sim, compiled = simulator(ch["static"])
+            if ch["batch"] not in compiled:
+                st = ch["static"]
+                say(
+                    f"compiling the simulator (player {st['player']!r}, estimator {st['estimator']!r},"
+                    f" {ch['batch']} trials per batch) … later chunks reuse it"
+                )
+            keys, conds = chunk_inputs(cfg, ch, dtype)
+            result, _ = sim(keys, conds)
+            compiled.add(ch["batch"])
+            table = pa.table(_rows(cfg, k, ch["items"], result))
             name = f"chunk-{k:05d}.parquet"
             _write_atomic(out / name, lambda p, t=table: pq.write_table(t, p))
-            done[str(k)] = {"file": name, "rows": len(items)}
+            done[str(k)] = {"file": name, "rows": len(ch["items"])}
             _manifest(out, cfg, chunks, done)
             written += 1
-            task_advance()
+            advance(len(ch["items"]))
 
     if progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
-        with Progress(TextColumn(f"sweep {cfg.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
-            task = bar.add_task("chunks", total=len(chunks), completed=len(chunks) - len(todo))
-            work(lambda: bar.advance(task))
+        total = sum(len(ch["items"]) for ch in chunks)
+        finished = sum(len(chunks[int(k)]["items"]) for k in done)
+        columns = (
+            TextColumn(f"sweep {cfg.name}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("trials"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns) as bar:
+            task = bar.add_task("trials", total=total, completed=finished)
+            work(lambda n: bar.advance(task, n), bar.console.print)
     else:
-        work(lambda: None)
+        work(lambda n: None, lambda msg: None)
     if len(done) == len(chunks):
         summarize(out, plots=plots)
-    return out
 
 
 # Summaries ---------------------------------------------------------------------------------------------
@@ -544,8 +736,18 @@ def read_results(out: str | Path):
     import pyarrow.parquet as pq
 
     out = Path(out)
-    done = json.loads((out / "manifest.json").read_text())["done"]
-    tables = [pq.read_table(out / done[k]["file"]) for k in sorted(done, key=int)]
+    body = _read_manifest(out)
+    if body is None:
+        raise SweepError(f"{out}: no manifest.json (not a sweep folder)")
+    tables = []
+    for k in sorted(body["done"], key=int):
+        path = out / body["done"][k]["file"]
+        try:
+            tables.append(pq.read_table(path))
+        except (OSError, pa.ArrowException) as e:
+            raise SweepError(f"{path}: unreadable chunk ({e}); delete it and re-run to simulate it again") from None
+    if not tables:
+        raise SweepError(f"{out}: no finished chunks")
     return pa.concat_tables(tables)
 
 
@@ -592,14 +794,70 @@ def summarize(out: str | Path, plots: bool = True) -> list[dict]:
             "torque_violations": sum(t["torque_violation"][i] for i in idx),
         }
         rows.append(row)
-    with (out / "summary.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    (out / "summary.json").write_text(json.dumps(rows, indent=1) + "\n")
+
+    def write_csv(path: Path) -> None:
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+
+    _write_atomic(out / "summary.csv", write_csv)
+    _write_atomic(out / "summary.json", lambda p: p.write_text(json.dumps(rows, indent=1) + "\n"))
     if plots:
         _plots(out, t, rows)
     return rows
+
+
+MAX_LANDING_PANELS = 36
+"""Most conditions drawn in ``landing_points.png`` (one panel each)."""
+
+
+def _save(fig, path: Path) -> None:
+    _write_atomic(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+
+
+def _draw_table(ax, tab) -> None:
+    """The table (top view) and the net on a landing-points panel."""
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((tab.x_center - tab.width / 2, tab.y_far), tab.width, tab.length, fc="#1f4e79", alpha=0.3))
+    half = tab.width / 2 + tab.net_overhang
+    ax.plot([tab.x_center - half, tab.x_center + half], [tab.y_net] * 2, "k-", lw=2)
+    ax.set_aspect("equal")
+    ax.set_xlim(-1.5, 1.5)
+    ax.set_ylim(tab.y_far - 0.8, tab.y_edge + 0.5)
+
+
+def landing_figure(t: dict):
+    """Landing points of the returns on the table ([K18] Fig. 12 style), one panel per player and condition
+    label (seeds pool), at most ``MAX_LANDING_PANELS``; ``t``: ``read_results(out).to_pydict()``."""
+    from matplotlib.figure import Figure
+
+    from ttjax.params import TableParams
+
+    tab = TableParams()
+    groups = list(dict.fromkeys(zip(t["player"], t["label"], strict=True)))
+    several_players = len({p for p, _ in groups}) > 1
+    shown = groups[:MAX_LANDING_PANELS]
+    ncol = min(4, len(shown))
+    nrow = math.ceil(len(shown) / ncol)
+    fig = Figure(figsize=(3 * ncol, 4.2 * nrow))
+    axs = fig.subplots(nrow, ncol, squeeze=False, sharex=True, sharey=True)
+    for ax, (p, lab) in zip(axs.flat, shown, strict=False):
+        sel = [i for i, g in enumerate(zip(t["player"], t["label"], strict=True)) if g == (p, lab) and t["hit"][i]]
+        _draw_table(ax, tab)
+        ax.scatter([t["landing_x"][i] for i in sel], [t["landing_y"][i] for i in sel], s=6, color="C1")
+        ax.set_title(f"{p}: {lab}" if several_players else lab, fontsize=7, wrap=True)
+    for ax in axs.flat[len(shown) :]:
+        ax.set_visible(False)
+    for ax in axs[-1]:
+        ax.set_xlabel("x (m)")
+    for ax in axs[:, 0]:
+        ax.set_ylabel("y (m)")
+    if len(groups) > len(shown):
+        fig.suptitle(f"first {len(shown)} of {len(groups)} conditions", fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def _plots(out: Path, t: dict, rows: list[dict]) -> None:
@@ -608,11 +866,9 @@ def _plots(out: Path, t: dict, rows: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ttjax.params import TableParams
-
-    # Return rate per player and condition ([K18] Fig. 11 style).
-    labels = sorted({r["label"] for r in rows})
-    players = sorted({r["player"] for r in rows})
+    # Return rate per player and condition ([K18] Fig. 11 style); replicates (seeds) of a condition pool.
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    players = list(dict.fromkeys(r["player"] for r in rows))
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(labels) * len(players)), 4))
     width = 0.8 / max(1, len(players))
     for j, p in enumerate(players):
@@ -631,35 +887,10 @@ def _plots(out: Path, t: dict, rows: list[dict]) -> None:
     ax.set_ylim(0, 1)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "return_rates.png", dpi=120)
+    _save(fig, out / "return_rates.png")
     plt.close(fig)
 
-    # Landing points on the table ([K18] Fig. 12 style).
-    tab = TableParams()
-    fig, ax = plt.subplots(figsize=(4, 6))
-    ax.add_patch(
-        plt.Rectangle((tab.x_center - tab.width / 2, tab.y_far), tab.width, tab.length, fc="#1f4e79", alpha=0.3)
-    )
-    ax.plot(
-        [tab.x_center - tab.width / 2 - tab.net_overhang, tab.x_center + tab.width / 2 + tab.net_overhang],
-        [tab.y_net] * 2,
-        "k-",
-        lw=2,
-    )
-    for j, p in enumerate(players):
-        sel = [i for i, pl in enumerate(t["player"]) if pl == p and t["hit"][i]]
-        x = np.array([t["landing_x"][i] for i in sel], float)
-        y = np.array([t["landing_y"][i] for i in sel], float)
-        ax.scatter(x, y, s=6, color=f"C{j}", label=p)
-    ax.set_aspect("equal")
-    ax.set_xlim(-1.5, 1.5)
-    ax.set_ylim(tab.y_far - 0.8, tab.y_edge + 0.5)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "landing_points.png", dpi=120)
-    plt.close(fig)
+    _save(landing_figure(t), out / "landing_points.png")
 
     # Planner activity (solver wall time is not observable inside a compiled rollout).
     fig, ax = plt.subplots(figsize=(5, 3))
@@ -669,5 +900,5 @@ def _plots(out: Path, t: dict, rows: list[dict]) -> None:
     ax.set_xlabel("planner calls per trial")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "plan_calls.png", dpi=120)
+    _save(fig, out / "plan_calls.png")
     plt.close(fig)
