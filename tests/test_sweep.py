@@ -199,7 +199,7 @@ def test_chunks_hold_only_the_trials_asked():
     condition, not a padded chunk), a group compiles once (one batch size), and every trial runs once."""
     import numpy as np
 
-    small = parse_sweep({**TINY, "sweep": {"name": "t", "trials": 2, "chunk": 10_000}})
+    small = parse_sweep({**TINY, "sweep": {"name": "t", "trials": 2, "chunk": 200}})
     (ch,) = plan_chunks(small)  # one static group: 4 conditions x 2 trials
     assert ch["batch"] == len(ch["items"]) == 8
     keys, conds = chunk_inputs(small, ch, np.float64)

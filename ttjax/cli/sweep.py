@@ -23,7 +23,9 @@ def sweep(
     trials: Annotated[
         int | None, typer.Option("--trials", help="Override sweep.trials (balls per condition) of every config.")
     ] = None,
-    chunk: Annotated[int | None, typer.Option("--chunk", help="Override sweep.chunk (trials per batch).")] = None,
+    chunk: Annotated[
+        int | None, typer.Option("--chunk", help="Override sweep.chunk (at most this many trials per batch).")
+    ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write PNG plots after the run.")] = True,
     x64: Annotated[bool, typer.Option("--x64/--x32", help="Simulate in float64 or float32.")] = True,
     check: Annotated[bool, typer.Option("--check", help="Validate the config, print the plan and exit.")] = False,
