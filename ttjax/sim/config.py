@@ -162,8 +162,9 @@ class SimConfig:
             raise ValueError(f"n_obs_start: must be >= 1, got {self.n_obs_start}")
         if self.n_obs_start > self.duration * self.camera_rate:
             raise ValueError(
-                f"n_obs_start: at most the {self.duration * self.camera_rate:.0f} camera frames of a trial"
-                f" (duration x camera_rate), got {self.n_obs_start}"
+                f"n_obs_start: {self.n_obs_start} observations before the first plan, but a trial of"
+                f" {self.duration:g} s at {self.camera_rate:g} Hz has only {int(self.duration * self.camera_rate)}"
+                " camera frames (lower n_obs_start or raise duration)"
             )
         if self.camera_rate * self.dt > 1:
             raise ValueError(f"camera_rate: at most one observation per tick (<= {1 / self.dt} Hz)")

@@ -544,6 +544,17 @@ def _read_manifest(out: Path) -> dict | None:
     return body
 
 
+def _manifest_of(cfg: SweepConfig, out: Path) -> dict | None:
+    """The manifest of ``out`` if it is this sweep's (None if there is none); ``SweepError`` otherwise."""
+    old = _read_manifest(out)
+    if old is not None and old.get("fingerprint") != cfg.fingerprint:
+        raise SweepError(
+            f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}, this one {cfg.fingerprint};"
+            " or one planned by an older ttjax); use a new --out"
+        )
+    return old
+
+
 def check_destination(cfg: SweepConfig, out: str | Path) -> None:
     """Raise ``SweepError`` if ``out`` cannot take this sweep: it is a file, it holds a corrupt manifest or
     another sweep's, or another live run holds it. Creates nothing (the CLI checks every folder first)."""
@@ -557,12 +568,7 @@ def check_destination(cfg: SweepConfig, out: str | Path) -> None:
             break
     if not out.is_dir():
         return
-    old = _read_manifest(out)
-    if old is not None and old.get("fingerprint") != cfg.fingerprint:
-        raise SweepError(
-            f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}, this one {cfg.fingerprint});"
-            " use a new --out"
-        )
+    _manifest_of(cfg, out)
     if (out / LOCK_NAME).exists():
         with folder_lock(out):
             pass
@@ -636,9 +642,7 @@ def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | N
     from ttjax.sim.config import SimConfig
     from ttjax.sim.loop import make_env, make_simulator
 
-    old = _read_manifest(out)  # read again under the lock
-    if old is not None and old.get("fingerprint") != cfg.fingerprint:
-        raise SweepError(f"{out}: holds a different sweep (fingerprint {old.get('fingerprint')}); use a new --out")
+    old = _manifest_of(cfg, out)  # read again under the lock
     chunks = plan_chunks(cfg)
     # A chunk counts as done only if its file exists (the manifest is written after the rename).
     done = {k: v for k, v in (old or {}).get("done", {}).items() if int(k) < len(chunks) and (out / v["file"]).exists()}
