@@ -1,4 +1,4 @@
-"""Tests of scenes/*.xml and ttjax.scene: loading (MuJoCo, MJX), agreement with ttjax.kinematics, limits,
+"""Tests of ttjax/scenes/*.xml and ttjax.scene: loading (MuJoCo, MJX), agreement with ttjax.kinematics, limits,
 masses, and free flight of the ball with MuJoCo contacts off (SCIENCE.md §1, §3)."""
 
 from __future__ import annotations
@@ -215,6 +215,29 @@ def test_scene_path_override(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert scene.scene_path("wam.xml") == tmp_path / "wam.xml"
     with pytest.raises(FileNotFoundError, match=scene.SCENES_ENV):
         scene.scene_path("scene.xml")
+
+
+def test_scenes_are_package_data() -> None:
+    """The scenes live inside the package and pyproject ships them: a plain (non-editable) install finds them."""
+    import fnmatch
+    import tomllib
+    from importlib import resources
+    from pathlib import Path
+
+    shipped = resources.files("ttjax") / "scenes"
+    names = sorted(p.name for p in Path(str(shipped)).iterdir() if p.suffix == ".xml")
+    assert names == ["scene.xml", "wam.xml"]
+    assert scene.scene_path() == Path(str(shipped / "scene.xml"))
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    patterns = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["ttjax"]
+    for name in names:
+        assert any(fnmatch.fnmatch(f"scenes/{name}", pat) for pat in patterns), (name, patterns)
+
+
+def test_mjx_imports_without_the_warp_notice() -> None:
+    code = "import ttjax.scene as s; m = s.import_mjx(); print('mjx' if hasattr(m, 'step') else 'none')"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "mjx", out.stdout  # nothing else on stdout (no "Failed to import warp")
 
 
 def test_import_stays_light() -> None:

@@ -11,7 +11,7 @@ batch dimensions broadcast, and every function works under ``jit``, ``vmap`` and
 analytic (each joint i turns the distal chain about its axis z_i through the frame origin o_i), which keeps
 them cheap inside batched optimisers; ``tests/test_kinematics.py`` checks them against finite differences.
 
-``scenes/wam.xml`` is built from the same chain: MuJoCo's bodies ``wam_base``, ``wam_link1`` … ``wam_link7``
+``ttjax/scenes/wam.xml`` is built from the same chain: MuJoCo's bodies ``wam_base``, ``wam_link1`` … ``wam_link7``
 and ``racket`` coincide with the nine frames of :func:`link_frames`.
 """
 

@@ -1,4 +1,4 @@
-"""Locating and loading the MuJoCo scene (``scenes/scene.xml``, ``scenes/wam.xml``) and finding its parts.
+"""Locating and loading the MuJoCo scene (``ttjax/scenes/scene.xml``, ``ttjax/scenes/wam.xml``) and finding its parts.
 
 The scene is the hanging Barrett WAM of SCIENCE.md §3, built from the same kinematic chain as
 :mod:`ttjax.kinematics` (its site ``racket_center`` coincides with the racket centre, the site's local z axis
@@ -12,6 +12,7 @@ never hard-codes an address.
 from __future__ import annotations
 
 import os
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -31,8 +32,10 @@ __all__ = [
     "BALL_GEOM",
     "BALL_CONTACT_BITS",
     "SceneIndices",
+    "package_scenes",
     "scene_path",
     "load_model",
+    "import_mjx",
     "joint_qpos_addresses",
     "joint_qvel_addresses",
     "actuator_ids",
@@ -44,7 +47,7 @@ __all__ = [
 ]
 
 SCENES_ENV = "TTJAX_SCENES"
-"""Environment variable naming a folder to load scenes from instead of the repository's ``scenes/``."""
+"""Environment variable naming a folder to load scenes from instead of the package's ``ttjax/scenes/``."""
 
 JOINT_NAMES = tuple(f"wam_j{i}" for i in range(1, 8))
 """The WAM's hinge joints, joint 1 (shoulder yaw) first, in the order of ``q``."""
@@ -86,20 +89,23 @@ class SceneIndices(NamedTuple):
     ball_geom: int
 
 
+def package_scenes() -> Path:
+    """The folder of scenes shipped inside the package (``ttjax/scenes``, package data of every install)."""
+    return Path(str(resources.files("ttjax") / "scenes"))
+
+
 def _scene_folders() -> list[Path]:
-    """Folders searched for scenes: $TTJAX_SCENES alone if set, else the repository's, then the package's."""
+    """Folders searched for scenes: $TTJAX_SCENES alone if set, else the package's."""
     override = os.environ.get(SCENES_ENV)
     if override:
         return [Path(override).expanduser()]
-    here = Path(__file__).resolve()
-    # The repository keeps scenes/ at its top level; an installed package may carry them inside ttjax/.
-    return [here.parents[1] / "scenes", here.parent / "scenes"]
+    return [package_scenes()]
 
 
 def scene_path(name: str = "scene.xml") -> Path:
     """Path of the scene file ``name`` (e.g. ``"scene.xml"`` or ``"wam.xml"``).
 
-    Looked up in ``$TTJAX_SCENES`` when that is set, else in the repository's top-level ``scenes/`` folder.
+    Looked up in ``$TTJAX_SCENES`` when that is set, else in the package's ``ttjax/scenes/`` folder.
     Raises ``FileNotFoundError`` naming the folders searched.
     """
     folders = _scene_folders()
@@ -111,6 +117,26 @@ def scene_path(name: str = "scene.xml") -> Path:
     raise FileNotFoundError(
         f"scene {name!r} not found in {searched}; set {SCENES_ENV} to the folder holding the ttjax scenes"
     )
+
+
+_MJX_IMPORT_NOISE = ("Failed to import warp:", "Failed to import mujoco_warp:")
+"""What ``import mujoco.mjx`` prints to stdout when its optional Warp (GPU) backend is absent; ttjax does not use
+that backend, so the lines say nothing to a ttjax user."""
+
+
+def import_mjx():
+    """``mujoco.mjx``, imported without its "Failed to import warp" lines (``_MJX_IMPORT_NOISE``); any other
+    output of the import is printed as usual."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        from mujoco import mjx
+    for line in buf.getvalue().splitlines():
+        if not line.startswith(_MJX_IMPORT_NOISE):
+            print(line)
+    return mjx
 
 
 def load_model(name: str = "scene.xml") -> mujoco.MjModel:

@@ -94,7 +94,7 @@ class SimEnv(NamedTuple):
 
 
 def make_env(cfg: SimConfig) -> SimEnv:
-    """Load ``scenes/scene.xml`` into MJX (``contacts`` off unless configured), or, in kinematic mode, only
+    """Load ``ttjax/scenes/scene.xml`` into MJX (``contacts`` off unless configured), or, in kinematic mode, only
     the arm's inertial parameters."""
     import mujoco
 
