@@ -24,13 +24,16 @@ def _after_launch(pos, vel, t=0.2):
 BALL_A = _after_launch([0.4, -4.11, -0.76], [-1.08, 4.80, 3.84])  # the left gun's mean ball
 BALL_B = _after_launch([0.0, -4.11, -0.76], [0.0, 4.5, 3.6])
 NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])  # flies past the table
+PAST_ROBOT = (jnp.array([0.0, 0.3, -0.4]), jnp.array([0.0, 3.0, 0.0]))
+"""A ball beyond the robot's base, flying away: within reach at once, but no strike can catch it."""
+T_LAND = jnp.array([0.6, 0.6, 0.6, 0.6, 0.6, jnp.nan])  # the last ball: a bad t_land, not a bad ball
 
 
 @pytest.fixture(scope="module")
 def focused_batch():
-    pos = jnp.stack([BALL_A[0], jnp.array([jnp.nan, -3.0, -0.5]), NO_BOUNCE[0], BALL_B[0]])
-    vel = jnp.stack([BALL_A[1], jnp.array([0.0, 4.0, 2.0]), NO_BOUNCE[1], BALL_B[1]])
-    return pos, vel, plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused")
+    pos = jnp.stack([BALL_A[0], jnp.array([jnp.nan, -3.0, -0.5]), NO_BOUNCE[0], BALL_B[0], PAST_ROBOT[0], BALL_A[0]])
+    vel = jnp.stack([BALL_A[1], jnp.array([0.0, 4.0, 2.0]), NO_BOUNCE[1], BALL_B[1], PAST_ROBOT[1], BALL_A[1]])
+    return pos, vel, plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", t_land=T_LAND)
 
 
 def test_invalid_balls_get_their_status_and_no_nan(focused_batch):
@@ -38,8 +41,11 @@ def test_invalid_balls_get_their_status_and_no_nan(focused_batch):
     status = np.asarray(pl.status)
     assert status[1] == PlanStatus.INVALID_BALL  # NaN input
     assert status[2] == PlanStatus.INVALID_BALL  # no bounce on the robot's court
+    assert status[4] == PlanStatus.INFEASIBLE  # may be struck (legal, within reach) but not caught: as for the VHP
+    assert status[5] == PlanStatus.INVALID_INPUT  # a good ball with a bad t_land
     assert bool(pl.ok[0]) and bool(pl.ok[3])
-    for leaf in jax.tree.leaves(pl._replace(cost=jnp.zeros(4), eq_violation=jnp.zeros(4), ineq_violation=jnp.zeros(4))):
+    n = status.shape[0]
+    for leaf in jax.tree.leaves(pl._replace(cost=jnp.zeros(n), eq_violation=jnp.zeros(n), ineq_violation=jnp.zeros(n))):
         assert bool(jnp.all(jnp.isfinite(leaf)))
 
 
@@ -80,8 +86,9 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
     # "looped": each ball planned on its own (replicated to the batch shape, so the compiled planner is
     # reused); every element must equal the corresponding element of the mixed batch.
     for i in (0, 3):
+        n = pos.shape[0]
         alone = plan(
-            Q_CENTRE, jnp.zeros(7), jnp.broadcast_to(pos[i], (4, 3)), jnp.broadcast_to(vel[i], (4, 3)), player="focused"
+            Q_CENTRE, jnp.zeros(7), jnp.broadcast_to(pos[i], (n, 3)), jnp.broadcast_to(vel[i], (n, 3)), player="focused"
         )
         np.testing.assert_allclose(alone.q_f[0], pl.q_f[i], atol=1e-8)
         np.testing.assert_allclose(alone.T[0], pl.T[i], atol=1e-10)
@@ -168,8 +175,12 @@ def test_compile_planner_runs_without_recompiling():
         Q_CENTRE[None],
     )
     assert bool(out.ok[0])
-    with pytest.raises((TypeError, ValueError)):  # a compiled executable refuses other shapes
+    with pytest.raises(ValueError, match=r"q0: this planner was compiled for shape \(1, 7\)"):  # other shapes
         planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
+    with pytest.raises(ValueError, match=r"t_land: this planner was compiled for shape \(1,\)"):
+        planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(()), P, Q_CENTRE[None])
+    with pytest.raises(TypeError, match="params: expected a ttjax.Params"):
+        planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(1), {}, Q_CENTRE[None])
 
 
 def test_hitting_window_ends_do_not_depend_on_the_sampling_step():

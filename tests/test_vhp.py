@@ -24,9 +24,12 @@ LAUNCH_VEL = jnp.array([[-1.08, 4.80, 3.84], [-1.05, 4.75, 3.86], [0.0, 7.0, 3.8
 @pytest.fixture(scope="module")
 def batch():
     pred = jax.jit(lambda x, v: ball.predict(x, v, None, P, horizon=0.2))(LAUNCH_POS, LAUNCH_VEL)
-    pos = jnp.concatenate([pred.pos[:, -1], jnp.array([[jnp.nan, -3.0, -0.5]])])
-    vel = jnp.concatenate([pred.vel[:, -1], jnp.array([[0.0, 4.0, 2.0]])])
-    return pos, vel, vhp.plan_vhp(Q_LEFT, jnp.zeros(7), pos, vel, y_vhp=Y)
+    # then: a NaN ball; a ball beyond the robot's base flying away (past the plane, within reach at once);
+    # the nominal ball with a bad t_land
+    pos = jnp.concatenate([pred.pos[:, -1], jnp.array([[jnp.nan, -3.0, -0.5], [0.0, 0.3, -0.4]]), pred.pos[:1, -1]])
+    vel = jnp.concatenate([pred.vel[:, -1], jnp.array([[0.0, 4.0, 2.0], [0.0, 3.0, 0.0]]), pred.vel[:1, -1]])
+    t_land = jnp.array([0.6, 0.6, 0.6, 0.6, 0.6, 0.0])
+    return pos, vel, vhp.plan_vhp(Q_LEFT, jnp.zeros(7), pos, vel, t_land=t_land, y_vhp=Y)
 
 
 def test_statuses(batch):
@@ -35,8 +38,10 @@ def test_statuses(batch):
     assert list(status) == [
         PlanStatus.CONVERGED,
         PlanStatus.CONVERGED,
-        PlanStatus.INVALID_BALL,
-        PlanStatus.INVALID_BALL,
+        PlanStatus.INVALID_BALL,  # no legal bounce
+        PlanStatus.INVALID_BALL,  # NaN
+        PlanStatus.INFEASIBLE,  # may be struck, not by this player: the same status as the Focused Player's
+        PlanStatus.INVALID_INPUT,  # t_land <= 0.05 s
     ]
     assert all(bool(jnp.all(jnp.isfinite(a))) for a in (pl.q_f, pl.qd_f, pl.T))
 

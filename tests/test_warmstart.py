@@ -81,3 +81,35 @@ def test_knn_skips_unconverged_entries_and_averages_one_face():
     hi = np.asarray(lib.q_f[idx][same]).max(0)
     assert np.all(np.asarray(init.q_f) >= lo - 1e-12) and np.all(np.asarray(init.q_f) <= hi + 1e-12)
     assert float(init.face) == float(lib.face[idx[0]])
+
+
+def test_small_library_is_one_call_of_its_own_size(monkeypatch):
+    """16 balls are planned as one batch of 16, not padded to the default chunk of 200 (12x the work)."""
+    shapes = []
+
+    def fake_plan(q0, qd0, pos, vel, **kw):
+        n = pos.shape[0]
+        shapes.append(n)
+        z = np.zeros(n)
+        return Plan(
+            np.asarray(q0),
+            np.asarray(qd0),
+            np.zeros((n, 7)),
+            np.zeros((n, 7)),
+            z + 0.5,
+            np.asarray(q0),
+            z + 1.0,
+            z + 1.0,
+            np.zeros(n, np.int32),
+            z,
+            z,
+            z,
+            np.zeros(n, np.int32),
+        )
+
+    monkeypatch.setattr("ttjax.planner.plan", fake_plan)
+    rng = np.random.default_rng(1)
+    lib = warmstart.build_library(rng.standard_normal((16, 3)), rng.standard_normal((16, 3)), np.zeros(7))
+    assert shapes == [16] and lib.ball_pos.shape == (16, 3)
+    warmstart.build_library(rng.standard_normal((5, 3)), rng.standard_normal((5, 3)), np.zeros(7), chunk=2)
+    assert shapes[1:] == [2, 2, 2]

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from ttjax import trajectory
 
-__all__ = ["PlanStatus", "Plan", "status_name"]
+__all__ = ["PlanStatus", "Plan", "status_name", "status_reason"]
 
 
 class PlanStatus(enum.IntEnum):
@@ -25,13 +25,30 @@ class PlanStatus(enum.IntEnum):
 
     CONVERGED = 0  # solver converged; constraints met within tolerance; dense limit check passed
     MAX_ITERATIONS = 1  # budget spent before optimality was certified; constraints and limits are met
-    INFEASIBLE = 2  # constraint violation above tolerance, or a joint limit crossed along the trajectory
-    INVALID_BALL = 3  # no legal bounce on the robot's court, ball never within reach, or non-finite input
+    INFEASIBLE = 2  # the ball may be struck, but the player's problem has no solution within its constraints
+    INVALID_BALL = 3  # the ball itself: non-finite state, no legal bounce on the robot's court, never within reach
+    INVALID_INPUT = 4  # another input: non-finite q0, qd0, q_rest or goal, or t_land <= 0.05 s (or not finite)
+
+
+_REASONS = {
+    PlanStatus.CONVERGED: "the solver converged; constraints and joint limits are met",
+    PlanStatus.MAX_ITERATIONS: "iteration budget spent before optimality was certified; constraints and limits are met",
+    PlanStatus.INFEASIBLE: "the ball may be struck, but no strike met the constraints and joint limits",
+    PlanStatus.INVALID_BALL: (
+        "the ball cannot be struck: no legal bounce on the robot's court, never within reach, or a non-finite state"
+    ),
+    PlanStatus.INVALID_INPUT: "an input other than the ball is not finite, or t_land is not above 0.05 s",
+}
 
 
 def status_name(code: int) -> str:
     """Lower-case name of a ``PlanStatus`` code (e.g. for tables)."""
     return PlanStatus(int(code)).name.lower()
+
+
+def status_reason(code: int) -> str:
+    """One-line explanation of a ``PlanStatus`` code (the same for every player)."""
+    return _REASONS[PlanStatus(int(code))]
 
 
 class Plan(NamedTuple):

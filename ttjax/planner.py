@@ -88,7 +88,15 @@ _PROBLEMS = {
 }
 
 
+def _check_type(name: str, value, kind: type, hint: str) -> None:
+    """TypeError naming the argument unless ``value`` is None or a ``kind``."""
+    if value is not None and not isinstance(value, kind):
+        raise TypeError(f"{name}: expected {hint} or None, got {type(value).__name__}")
+
+
 def _check_player(player: str, optimising: bool = False) -> None:
+    if not isinstance(player, str):
+        raise TypeError(f"player: expected one of {', '.join(PLAYERS)}, got {type(player).__name__}")
     if player not in PLAYERS:
         raise ValueError(f"player: unknown {player!r} (expected one of {', '.join(PLAYERS)})")
     if optimising and player not in _PROBLEMS:
@@ -129,6 +137,7 @@ class Prepared(NamedTuple):
     x0: jax.Array
     valid: jax.Array
     multipliers: object
+    inputs_ok: jax.Array  # False: an input other than the ball is bad (status INVALID_INPUT)
 
 
 def prepare(
@@ -151,8 +160,8 @@ def prepare(
     step; the racket table (21, 16) is solved on ``config.table_samples`` samples from the window's start
     and ``t_hi`` is cut to the solved span; the IK start (64) solves both racket faces in one batch.
 
-    Non-finite inputs are replaced by harmless values and flagged (``valid`` False), so nothing downstream
-    sees a NaN.
+    Non-finite inputs are replaced by harmless values and flagged (``valid`` False; ``inputs_ok`` False where
+    the bad input is not the ball's state), so nothing downstream sees a NaN.
     """
     dtype = q0.dtype
     ball_pos, ok_p = _sanitize(ball_pos, jnp.array([0.0, -4.11, -0.76], dtype))
@@ -164,7 +173,8 @@ def prepare(
     goal, ok_g = _sanitize(goal, targets.default_goal(params).astype(dtype))
     t_land_ok = jnp.isfinite(t_land) & (t_land > 0.05)
     t_land = jnp.where(t_land_ok, t_land, config.t_land)
-    inputs_ok = ok_p & ok_v & ok_s & ok_r & ok_q & ok_qd & ok_g & t_land_ok
+    ball_ok = ok_p & ok_v & ok_s
+    inputs_ok = ok_r & ok_q & ok_qd & ok_g & t_land_ok
 
     pred = ballmod.predict(
         ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
@@ -177,7 +187,8 @@ def prepare(
 
     if init is not None:
         x_init = common.join(init.q_f, init.qd_f, init.T)
-        use_init = jnp.all(jnp.isfinite(x_init)) & (init.status != PlanStatus.INVALID_BALL)
+        unset = (init.status == PlanStatus.INVALID_BALL) | (init.status == PlanStatus.INVALID_INPUT)
+        use_init = jnp.all(jnp.isfinite(x_init)) & ~unset
         x0 = jnp.where(use_init, x_init, x_ik)
         face = jnp.where(use_init, init.face, face_ik)
         multipliers = init.multipliers
@@ -198,7 +209,7 @@ def prepare(
         params=params,
     )
     lo, hi = common.bounds(problem)
-    return Prepared(problem, jnp.clip(x0, lo, hi), inputs_ok & window.valid, multipliers)
+    return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
 
 
 def solve_prepared(prep: Prepared, *, player: Player = "focused", config: PlannerConfig = PlannerConfig()) -> Plan:
@@ -245,12 +256,16 @@ def solve_prepared(prep: Prepared, *, player: Player = "focused", config: Planne
     limits_ok = _dense_limits_ok(result, problem.params, config.limit_samples, config.limit_tolerance)
     failed = ~x_finite | ~limits_ok | (sol.status == solve.Status.INFEASIBLE) | (sol.status == solve.Status.INVALID)
     status = jnp.where(
-        ~prep.valid,
-        PlanStatus.INVALID_BALL,
+        ~prep.inputs_ok,
+        PlanStatus.INVALID_INPUT,
         jnp.where(
-            failed,
-            PlanStatus.INFEASIBLE,
-            jnp.where(sol.status == solve.Status.CONVERGED, PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS),
+            ~prep.valid,
+            PlanStatus.INVALID_BALL,
+            jnp.where(
+                failed,
+                PlanStatus.INFEASIBLE,
+                jnp.where(sol.status == solve.Status.CONVERGED, PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS),
+            ),
         ),
     )
     return result._replace(status=status.astype(jnp.int32))
@@ -344,6 +359,9 @@ def plan(
       A ``Plan`` with the broadcast batch shape of the inputs; check ``plan.status`` per ball.
     """
     _check_player(player)
+    _check_type("params", params, Params, "a ttjax.Params (e.g. ttjax.load_params(path))")
+    _check_type("config", config, PlannerConfig, "a PlannerConfig")
+    _check_type("init", init, Plan, "a previous Plan")
     if isinstance(q_rest, str):
         return _plan_with_rest_posture(
             q0,
@@ -439,6 +457,12 @@ def compile_planner(
     ``init`` is required). Calling it with other shapes or dtypes raises instead of compiling.
     """
     _check_player(player, optimising=True)
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"batch: expected a positive int, got {batch!r}")
+    _check_type("params", params, Params, "a ttjax.Params (e.g. ttjax.load_params(path))")
+    _check_type("config", config, PlannerConfig, "a PlannerConfig")
+    if not jnp.issubdtype(dtype, jnp.floating):
+        raise TypeError(f"dtype: expected a floating dtype, got {dtype!r}")
     config = PlannerConfig() if config is None else config
     params = Params() if params is None else params
     z = lambda *s: jax.ShapeDtypeStruct((batch,) + s, dtype)
@@ -451,9 +475,22 @@ def compile_planner(
     prep_spec = jax.eval_shape(lambda *a: _prepare_flat(*a, config=config), *args, init_spec)
     solve_exe = _solve_flat.lower(prep_spec, params_spec, player=player, config=config).compile()
 
+    names = ("q0", "qd0", "ball_pos", "ball_vel", "spin", "goal", "t_land", "q_rest")
+    expected = dict(zip(names, (a.shape for a in args[:7] + args[8:]), strict=True))
+
     def planner(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init=None):
         if warm_start and init is None:
             raise ValueError("init: this planner was compiled with warm_start=True and needs a previous Plan")
+        if not isinstance(params, Params):
+            raise TypeError(f"params: expected a ttjax.Params, got {type(params).__name__}")
+        given = (q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest)
+        for name, value in zip(names, given, strict=True):
+            shape, kind = common.check_numeric(name, value)
+            if shape != expected[name] or kind != dtype:
+                raise ValueError(
+                    f"{name}: this planner was compiled for shape {expected[name]} {jnp.dtype(dtype).name}, "
+                    f"got {shape} {kind.name}"
+                )
         prep = prep_exe(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init)
         return solve_exe(prep, params)
 

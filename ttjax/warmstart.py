@@ -113,8 +113,8 @@ def build_library(
     Args:
       ball_pos, ball_vel: (N, 3) ball states; q0: (7,) or (N, 7) start posture (also the rest posture unless
         ``q_rest`` is in ``plan_kwargs``).
-      player: "focused" or "defensive"; chunk: balls per ``plan`` call (N is padded to a multiple: every
-        chunk has the same shape, so the planner compiles once).
+      player: "focused" or "defensive"; chunk: balls per ``plan`` call, at most N (N is padded to a multiple:
+        every chunk has the same shape, so the planner compiles once).
       plan_kwargs: passed to ``ttjax.plan`` (goal, t_land, spin, q_rest, config), broadcast per ball.
     """
     from ttjax.planner import plan
@@ -123,6 +123,7 @@ def build_library(
     pos, vel = np.asarray(ball_pos), np.asarray(ball_vel)
     n = pos.shape[0]
     q0 = np.broadcast_to(np.asarray(q0), (n, 7))
+    chunk = max(1, min(chunk, n))  # a small library is one call of its own size, not padded to ``chunk``
     pad = (-n) % chunk
     padded = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else a
     pos_p, vel_p, q0_p = padded(pos), padded(vel), padded(q0)

@@ -61,6 +61,20 @@ def write_record(name: str, record: dict[str, Any], out: Path) -> Path:
     return path
 
 
+def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """Print ``rows`` under ``columns`` as a table titled ``ttjax bench <title> — <backend>: <devices>``."""
+    from rich.console import Console
+    from rich.table import Table
+
+    info = machine()
+    table = Table(title=f"ttjax bench {title} — {info['backend']}: {', '.join(sorted(set(info['devices'])))}")
+    for c in columns:
+        table.add_column(c, justify="right")
+    for row in rows:
+        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in row])
+    Console().print(table)
+
+
 def report(
     name: str,
     columns: Sequence[str],
@@ -74,8 +88,6 @@ def report(
     Call it after each measured row with ``quiet`` (only the last row is printed) to keep a partial record
     of a long benchmark; the file is replaced atomically.
     """
-    from rich.console import Console
-    from rich.table import Table
 
     if quiet:
         path = write_record(name, record, out)
@@ -87,13 +99,7 @@ def report(
             flush=True,
         )
         return path
-    info = machine()
-    table = Table(title=f"ttjax bench {name} — {info['backend']}: {', '.join(sorted(set(info['devices'])))}")
-    for c in columns:
-        table.add_column(c, justify="right")
-    for row in rows:
-        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in row])
-    Console().print(table)
+    print_table(name, columns, rows)
     path = write_record(name, record, out)
     print(f"wrote {path}")
     return path

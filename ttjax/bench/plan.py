@@ -4,7 +4,10 @@
 * phases: the preparation stage (``planner.prepare``) for one ball, each phase jitted on its own (prediction,
   hitting window, racket table, IK start) and the whole of it: compile seconds, jit-warm median and p90 over
   gun balls;
-* throughput: strikes per second for several batch sizes, with compile times;
+* throughput: strikes per second for several batch sizes, with compile times: each planner compiled from
+  scratch (``jax.clear_caches`` first: JAX keeps compiled programs in memory, so a second compile of the same
+  shapes, e.g. batch 1 after the latency section, or the prepare stage the two players share, would measure
+  only a cache look-up), and batch 1 compiled once for latency and throughput;
 * success: balls from the ball-gun distributions of SCIENCE.md §1 (left, centre, right; std 0.05 on
   position and velocity), the arm starting from the MPI posture of the same name, one plan from the true
   ball state 0.2 s after launch, executed by ``ttjax.verify``; the fraction of valid balls (legal bounce
@@ -24,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax import ball, targets
-from ttjax.bench.common import report, write_record
+from ttjax.bench.common import print_table, write_record
 from ttjax.params import Params
 from ttjax.plan_types import PlanStatus
 from ttjax.planner import PlannerConfig, compile_planner, prepare
@@ -68,11 +71,22 @@ def _inputs(side: str, n: int, seed: int, spin=None, params=None):
     return (q0, jnp.zeros((n, 7), pos.dtype), pos, vel, w, goal, jnp.full((n,), 0.6, pos.dtype), params, q0)
 
 
-def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
+def compiled(planners: dict, batch: int, player: str, config: PlannerConfig):
+    """The AOT planner for ``batch`` from ``planners`` (batch -> (planner, compile s)), compiled from scratch
+    and timed on a miss: JAX's in-memory caches are cleared first, so the time is a real compile of both
+    stages, not a look-up of programs compiled earlier in the run."""
+    if batch not in planners:
+        jax.clear_caches()
+        dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+        start = time.perf_counter()
+        planner = compile_planner(batch, player=player, config=config, dtype=dtype)
+        planners[batch] = (planner, time.perf_counter() - start)
+    return planners[batch]
+
+
+def latency(player: str, n: int, config: PlannerConfig, seed: int = 1, planners: dict | None = None) -> dict:
     """Single-ball CPU/GPU time of the AOT-compiled planner (jit-warm), with iteration and status counts."""
-    planner = compile_planner(
-        1, player=player, config=config, dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    )
+    planner, compile_s = compiled({} if planners is None else planners, 1, player, config)
     sides = list(GUNS)
     times, iters, status = [], [], []
     for i in range(n):
@@ -88,6 +102,7 @@ def latency(player: str, n: int, config: PlannerConfig, seed: int = 1) -> dict:
     hist, _ = np.histogram(iters, bins=edges)
     return {
         "n": n,
+        "compile_s": compile_s,
         "median_ms": float(np.median(t) * 1e3),
         "p90_ms": float(np.percentile(t, 90) * 1e3),
         "mean_iterations": float(np.mean(iters)),
@@ -149,13 +164,14 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     return out
 
 
-def throughput(player: str, batches: Sequence[int], config: PlannerConfig, repeats: int) -> list[dict]:
+def throughput(
+    player: str, batches: Sequence[int], config: PlannerConfig, repeats: int, planners: dict | None = None
+) -> list[dict]:
+    """Strikes per second per batch size (median of ``repeats``), with each planner's real compile time."""
     rows = []
-    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    planners = {} if planners is None else planners
     for b in batches:
-        start = time.perf_counter()
-        planner = compile_planner(b, player=player, config=config, dtype=dtype)
-        compile_s = time.perf_counter() - start
+        planner, compile_s = compiled(planners, b, player, config)
         args = _inputs("centre", b, 7)
         jax.block_until_ready(planner(*args))
         ts = []
@@ -199,6 +215,53 @@ def success(player: str, n: int, config: PlannerConfig, spin=None, seed: int = 3
     return out
 
 
+def tables(record: dict) -> list[tuple[str, list[str], list[list]]]:
+    """The record as separate tables (title, columns, rows), one per section; sections not run are left out."""
+    players = record["players"].items()
+    phase_rows = [
+        [name, ph["compile_s"], ph["median_ms"], ph["p90_ms"]]
+        for name, ph in record.get("phases", {}).items()
+        if isinstance(ph, dict)
+    ]
+    latency_rows = [
+        [label, e["latency"]["compile_s"], e["latency"]["median_ms"], e["latency"]["p90_ms"]]
+        + [e["latency"]["median_iterations"], e["latency"]["n"]]
+        for label, e in players
+        if "latency" in e
+    ]
+    throughput_rows = [
+        [label, tp["batch"], tp["compile_s"], tp["median_s"], tp["strikes_per_s"]]
+        for label, e in players
+        for tp in e.get("throughput", [])
+    ]
+    success_rows = [
+        [label, "3000 rpm topspin" if key == "success_topspin" else "none", side]
+        + [f"{s['returned']}/{s['valid']}", s["return_rate_of_valid"], s["usable_but_not_returned"]]
+        for label, e in players
+        for key in ("success", "success_topspin")
+        for side, s in e.get(key, {}).items()
+    ]
+    out = [
+        ("preparation phases, one ball", ["phase", "compile s", "median ms", "p90 ms"], phase_rows),
+        (
+            "single-ball latency (AOT, jit-warm)",
+            ["player", "compile s (from scratch)", "median ms", "p90 ms", "median iterations", "balls"],
+            latency_rows,
+        ),
+        (
+            "batch throughput",
+            ["player", "batch", "compile s (from scratch)", "median s per batch", "strikes/s"],
+            throughput_rows,
+        ),
+        (
+            "verified success per gun side",
+            ["player", "spin", "gun side", "returned/valid", "return rate", "usable plans not returned"],
+            success_rows,
+        ),
+    ]
+    return [t for t in out if t[2]]
+
+
 def run(
     *,
     out: Path,
@@ -213,13 +276,9 @@ def run(
 ) -> dict:
     config = PlannerConfig()
     record: dict = {"config": repr(config), "players": {}}
-    rows = []
     if phase_balls:
         record["phases"] = phases(phase_balls, config)
         write_record("plan", record, out)
-        for name, ph in record["phases"].items():
-            if isinstance(ph, dict):
-                rows.append([f"prepare: {name}", ph["median_ms"], ph["p90_ms"], "-", "-", ph["compile_s"]])
     runs = [(p, h) for p in players for h in hessians]
     for player, hessian in runs:
         entry: dict = {}
@@ -229,12 +288,13 @@ def run(
             label = f"{player}/{hessian}"
             cfg = dataclasses.replace(config, focused_hessian=hessian, defensive_hessian=hessian)
         record["players"][label] = entry
+        planners: dict = {}  # batch -> (AOT planner, compile s): batch 1 serves latency and throughput
         # The record is rewritten after every section, so a run cut short keeps what it measured.
         if latency_balls:
-            entry["latency"] = latency(player, latency_balls, cfg)
+            entry["latency"] = latency(player, latency_balls, cfg, planners=planners)
             write_record("plan", record, out)
         if batches:
-            entry["throughput"] = throughput(player, batches, cfg, repeats)
+            entry["throughput"] = throughput(player, batches, cfg, repeats, planners=planners)
             write_record("plan", record, out)
         if success_balls:
             entry["success"] = success(player, success_balls, cfg)
@@ -242,42 +302,8 @@ def run(
             if topspin:
                 entry["success_topspin"] = success(player, success_balls, cfg, spin=TOPSPIN)
                 write_record("plan", record, out)
-        lat = entry.get("latency", {})
-        for tp in entry.get("throughput", [{}]):
-            rows.append(
-                [
-                    label,
-                    lat.get("median_ms", "-"),
-                    lat.get("p90_ms", "-"),
-                    tp.get("batch", "-"),
-                    tp.get("strikes_per_s", "-"),
-                    tp.get("compile_s", "-"),
-                ]
-            )
-        for key in ("success", "success_topspin"):
-            for side, s in entry.get(key, {}).items():
-                rows.append(
-                    [
-                        label,
-                        key,
-                        side,
-                        f"{s['returned']}/{s['valid']}",
-                        s["return_rate_of_valid"],
-                        s["usable_but_not_returned"],
-                    ]
-                )
-    report(
-        "plan",
-        [
-            "player",
-            "latency med ms / metric",
-            "p90 ms / side",
-            "batch / returned",
-            "strikes/s / rate",
-            "compile s / usable-not-returned",
-        ],
-        rows,
-        record,
-        out,
-    )
+    for title, columns, rows in tables(record):
+        print_table(f"plan — {title}", columns, rows)
+    write_record("plan", record, out)
+    print(f"wrote {out / 'plan.json'}")
     return record

@@ -3,7 +3,8 @@
 For each batch size B the closed loop (MJX arm under computed torque, or ``--kinematic``) runs ``steps``
 ticks of B trials; one env-step is one 2 ms tick of one trial. The bare figure steps the same scene with
 ``vmap(mjx.step)`` in a ``lax.scan`` of the same length and batch, zero controls. Trials per minute scale
-the measured tick rate to a full trial of ``SimConfig.duration``.
+the measured tick rate to a full trial of ``SimConfig.duration``. With ``--kinematic`` the loop does not step
+MJX, so the bare MJX figure is no baseline for it: the table then labels it a reference and gives no ratio.
 """
 
 from __future__ import annotations
@@ -30,6 +31,17 @@ def _bare(env, batch: int, steps: int):
     return run, ds
 
 
+def columns(bare: bool, kinematic: bool) -> list[str]:
+    """Table columns: with ``bare`` the bare MJX steps/s, and their ratio to the loop's only when the loop
+    steps MJX too (a kinematic loop has no MJX baseline: the bare figure is labelled a reference)."""
+    cols = ["batch", "steps", "compile s", "loop s", "env-steps/s", "trials/min"]
+    if not bare:
+        return cols
+    if kinematic:
+        return [*cols, "bare mjx.step steps/s (reference; loop is kinematic)"]
+    return [*cols, "bare mjx.step steps/s", "loop/bare"]
+
+
 def run(
     out: Path,
     batches: list[int],
@@ -54,12 +66,13 @@ def run(
     env = make_env(cfg)
     env_mjx = env if not kinematic else make_env(sim.SimConfig(kinematic=False))
     rows, records = [], []
-    cols = ["batch", "steps", "compile s", "loop s", "env-steps/s", "trials/min", "bare mjx steps/s", "loop/bare"]
+    cols = columns(bare, kinematic)
     rec = {
         "player": player,
         "kinematic": kinematic,
         "estimator": estimator,
         "replan_rate": replan_rate,
+        "bare_mjx_is_baseline": not kinematic,  # a kinematic loop does not step MJX
         "trial_ticks": cfg.n_ticks,
         "results": records,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -83,7 +96,10 @@ def run(
         sps = b * steps / t_loop
         tpm = sps / cfg.n_ticks * 60.0
         bare_sps = b * steps / t_bare
-        rows.append((b, steps, t_compile, t_loop, sps, tpm, bare_sps, sps / bare_sps))
+        row = [b, steps, t_compile, t_loop, sps, tpm]
+        if bare:
+            row += [bare_sps] if kinematic else [bare_sps, sps / bare_sps]
+        rows.append(row)
         records.append(
             dict(
                 batch=b,

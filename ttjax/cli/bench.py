@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ttjax.cli import bench_app, configure_jax
+from ttjax.cli import at_least, bench_app, choices, configure_jax, counts, fail, numbers
 
 _OUT = typer.Option(Path("bench-results"), "--out", help="Folder for the JSON result.")
 
@@ -21,10 +21,16 @@ def bench_ball(
     repeats: int = typer.Option(5, help="Timed repetitions per batch size (median reported)."),
 ) -> None:
     """Ball predictions per second over a horizon, per batch size, plus compile time."""
-    configure_jax(x64)
+    sizes = counts(batches, "--batches")
+    at_least(horizon, "--horizon", 0.0, strict=True)
+    at_least(dt, "--dt", 0.0, strict=True)
+    if dt > horizon:
+        fail(f"--dt: must not exceed --horizon ({horizon:g} s), got {dt:g}")
+    at_least(repeats, "--repeats", 1)
+    configure_jax(x64, cache=False)
     from ttjax.bench import ball
 
-    ball.run(out=out, batches=[int(b) for b in batches.split(",")], horizon=horizon, dt=dt, repeats=repeats)
+    ball.run(out=out, batches=sizes, horizon=horizon, dt=dt, repeats=repeats)
 
 
 @bench_app.command("sim")
@@ -41,12 +47,21 @@ def bench_sim(
     repeats: int = typer.Option(3, help="Timed repetitions per batch size (median reported)."),
 ) -> None:
     """Closed-loop trials per minute and env-steps per second per batch size, with bare vmap(mjx.step)."""
-    configure_jax(x64)
+    sizes = counts(batches, "--batches")
+    at_least(steps, "--steps", 0)
+    choices(estimator, "--estimator", ("true", "ekf"))
+    at_least(replan_rate, "--replan-rate", 0.0)
+    at_least(repeats, "--repeats", 1)
+    from ttjax.sim.players import is_player, player_names
+
+    if not is_player(player):
+        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+    configure_jax(x64, cache=False)
     from ttjax.bench import sim
 
     sim.run(
         out=out,
-        batches=[int(b) for b in batches.split(",")],
+        batches=sizes,
         steps=steps,
         player=player,
         kinematic=kinematic,
@@ -73,20 +88,21 @@ def bench_plan(
     ),
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
-    hessians = [h for h in hessian.split(",") if h]
-    bad = [h for h in hessians if h not in ("default", "structured", "exact")]
-    if bad:
-        raise typer.BadParameter(
-            f"unknown curvature {bad[0]!r} (expected default, structured or exact)", param_hint="--hessian"
-        )
-    configure_jax(x64)
+    hessians = choices(hessian, "--hessian", ("default", "structured", "exact"))
+    names = choices(players, "--players", ("focused", "defensive"))
+    at_least(latency_balls, "--latency-balls", 0)
+    at_least(phase_balls, "--phase-balls", 0)
+    sizes = counts(batches, "--batches", allow_empty=True)
+    at_least(success_balls, "--success-balls", 0)
+    at_least(repeats, "--repeats", 1)
+    configure_jax(x64, cache=False)
     from ttjax.bench import plan
 
     plan.run(
         out=out,
-        players=[p for p in players.split(",") if p],
+        players=names,
         latency_balls=latency_balls,
-        batches=[int(b) for b in batches.split(",") if b],
+        batches=sizes,
         success_balls=success_balls,
         repeats=repeats,
         topspin=topspin,
@@ -105,7 +121,10 @@ def bench_fit(
     data: Path | None = _FIT_DATA,
 ) -> None:
     """Fit time for synthetic trials, recovery errors, real-data estimates vs [K18] Table A.3, held-out error."""
-    configure_jax(True)
+    at_least(trials, "--trials", 1)
+    if data is not None and not data.is_dir():
+        fail(f"--data: no folder {str(data)!r}")
+    configure_jax(True, cache=False)
     from ttjax.bench import fit
 
     fit.run(out=out, n_trials=trials, data=data)
@@ -123,16 +142,23 @@ def bench_table2(
     x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 or float32."),
 ) -> None:
     """[K18] Table 2: verified returns of VHP (4 planes), FP, DP; warm-start effect of a k-NN library."""
-    configure_jax(x64)
+    at_least(balls, "--balls", 1)
+    names = choices(players, "--players", ("vhp", "focused", "defensive"))
+    at_least(library_balls, "--library-balls", 0)
+    offsets = numbers(shifts, "--shifts")
+    at_least(k, "--k", 1)
+    if library_balls and k > library_balls:
+        fail(f"--k: at most --library-balls ({library_balls}) neighbours, got {k}")
+    configure_jax(x64, cache=False)
     from ttjax.bench import table2
 
     table2.run(
         out,
         balls=balls,
         seed=seed,
-        players=[p for p in players.split(",") if p],
+        players=names,
         library_balls=library_balls,
-        shifts=[float(s) for s in shifts.split(",") if s],
+        shifts=offsets,
         k=k,
     )
 
@@ -146,7 +172,11 @@ def bench_calibrate(
     seed: int = typer.Option(0, help="Seed of the launches and the camera noise."),
 ) -> None:
     """Simulator calibration through rollouts vs the direct fit: recovery errors, SEs, times, model errors."""
-    configure_jax(True)
+    at_least(trials, "--trials", 1)
+    at_least(noise, "--noise", 0.0)
+    if not 0.0 <= outliers < 1.0:
+        fail(f"--outliers: must be a fraction in [0, 1), got {outliers:g}")
+    configure_jax(True, cache=False)
     from ttjax.bench import calibrate
 
     calibrate.run(out=out, n_trials=trials, noise=noise, outliers=outliers, seed=seed)

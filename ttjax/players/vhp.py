@@ -24,9 +24,12 @@ court, crosses the plane y = y_VHP; the rest follows in closed form.
    [M11]'s four stages as quintics (7–9) through the same hitting state remain available as
    ``four_stage`` / ``evaluate_four_stage`` (not executed by ``Plan.evaluate``).
 
-Statuses: INVALID_BALL when an input is not finite, the ball has no legal bounce, or the plane is not crossed
-within reach after it; INFEASIBLE when the IK residual exceeds ``VHPConfig.position_tol`` /
-``normal_tol`` or a joint limit is crossed along the executed strike (after its hold) or the return (dense
+Statuses, as for the optimising players (``ttjax.plan_types.PlanStatus``): INVALID_INPUT when an input other
+than the ball is not finite (or t_land <= 0.05 s); INVALID_BALL when the ball's state is not finite or the ball
+may not be struck at all (``players.common.hitting_window``: no legal bounce, never within reach), the same
+test as the Focused and Defensive Players'; INFEASIBLE when the ball may be struck but not by this player: the
+plane is not crossed within reach after the bounce, the IK residual exceeds ``VHPConfig.position_tol`` /
+``normal_tol``, or a joint limit is crossed along the executed strike (after its hold) or the return (dense
 check); else CONVERGED.
 """
 
@@ -275,10 +278,12 @@ def plan_one_vhp(
     y_vhp = jnp.asarray(y_vhp, dtype)
     y_ok = jnp.isfinite(y_vhp)
     y_vhp = jnp.where(y_ok, y_vhp, Y_VHP)
-    inputs_ok = ok_p & ok_v & ok_s & ok_r & ok_q & ok_qd & ok_g & t_land_ok & y_ok
+    ball_ok = ok_p & ok_v & ok_s
+    inputs_ok = ok_r & ok_q & ok_qd & ok_g & t_land_ok & y_ok
 
     pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
     cross = plane_crossing(pred, y_vhp, params)
+    strikable = common.hitting_window(pred, q0, params).valid  # the optimising players' test of the ball
     _, v_des, n_des = racket_targets(cross.pos, cross.vel, spin, goal, t_land, params, vhp.model)
     v_des, ok_vd = _finite(v_des, jnp.zeros(3, dtype))
     n_des, ok_nd = _finite(n_des, jnp.array([0.0, -1.0, 0.0], dtype))
@@ -301,12 +306,16 @@ def plan_one_vhp(
         ret, params.wam, config.limit_samples, tol
     )
     excess = lambda c: jnp.max(jnp.stack([jnp.max(m) for m in trajectory.limit_violations(c, params.wam)]))
-    valid = inputs_ok & cross.valid & ok_vd & ok_nd
     ik_ok = (res.pos_error <= vhp.position_tol) & (res.normal_error <= vhp.normal_tol)
+    solved = cross.valid & ok_vd & ok_nd & ik_ok & limits_ok & ok_qdf
     status = jnp.where(
-        ~valid,
-        PlanStatus.INVALID_BALL,
-        jnp.where(ik_ok & limits_ok & ok_qdf, PlanStatus.CONVERGED, PlanStatus.INFEASIBLE),
+        ~inputs_ok,
+        PlanStatus.INVALID_INPUT,
+        jnp.where(
+            ~(ball_ok & strikable),
+            PlanStatus.INVALID_BALL,
+            jnp.where(solved, PlanStatus.CONVERGED, PlanStatus.INFEASIBLE),
+        ),
     ).astype(jnp.int32)
     weights = jnp.ones(7, dtype)
     cost = EFFORT_SCALE * (trajectory.cost(strike, weights) + trajectory.cost(ret, weights))
@@ -367,7 +376,18 @@ def plan_vhp(
     config = PlannerConfig() if config is None else config
     vhp = VHPConfig() if vhp is None else vhp
     f = common.flatten_inputs(
-        q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land, extra=(y_vhp,)
+        q0,
+        qd0,
+        ball_pos,
+        ball_vel,
+        spin,
+        goal,
+        t_land,
+        q_rest,
+        params,
+        config.t_land,
+        extra=(y_vhp,),
+        extra_names=("y_vhp",),
     )
     out = _plan_vhp_flat(
         f.q0,

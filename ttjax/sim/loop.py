@@ -102,7 +102,7 @@ def make_env(cfg: SimConfig) -> SimEnv:
 
     if cfg.kinematic:
         return SimEnv(None, None, None, None, dynamics.arm_dynamics(scene.load_model()))
-    from mujoco import mjx
+    mjx = scene.import_mjx()  # the first MJX import of a simulation: without the Warp backend's notice
 
     m = scene.load_model()
     if not cfg.contacts:
