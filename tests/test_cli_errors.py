@@ -100,6 +100,28 @@ def test_cache_folder_and_switch(monkeypatch, tmp_path):
     assert seen[-1] is False
 
 
+def test_configure_jax_sets_the_cache_unless_told_not_to(monkeypatch, tmp_path):
+    import jax
+
+    names = ("jax_enable_compilation_cache", "jax_compilation_cache_dir", "jax_enable_x64")
+    saved = {k: getattr(jax.config, k) for k in names}
+    monkeypatch.setenv(cli.CACHE_DIR_ENV, str(tmp_path))
+    monkeypatch.setattr(cli, "cache_enabled", lambda: True)  # no --no-cache
+    try:
+        jax.config.update("jax_compilation_cache_dir", None)
+        cli.configure_jax(True, cache=False)  # a benchmark: JAX's own settings stay
+        assert jax.config.jax_compilation_cache_dir is None
+        cli.configure_jax(True)
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path)
+        assert jax.config.jax_enable_compilation_cache is True
+        monkeypatch.setattr(cli, "cache_enabled", lambda: False)  # --no-cache
+        cli.configure_jax(True)
+        assert jax.config.jax_enable_compilation_cache is False
+    finally:
+        for k, v in saved.items():
+            jax.config.update(k, v)
+
+
 class _Fake:
     """A stand-in for a Plan / Verification of one ball with the fields ``plan_summary`` reads."""
 

@@ -24,6 +24,8 @@ def machine() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "jax": jax.__version__,
         "x64": bool(jax.config.jax_enable_x64),
+        # a persistent compilation cache makes compile times cache loads (set only through JAX's own settings)
+        "compilation_cache": jax.config.jax_compilation_cache_dir if jax.config.jax_enable_compilation_cache else None,
         "python": platform.python_version(),
     }
 

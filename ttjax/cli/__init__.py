@@ -32,7 +32,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 bench_app = typer.Typer(
-    help="Benchmarks: print a table and write JSON. They never use the compilation cache: compile times are real.",
+    help="Benchmarks: print a table and write JSON. They compile from scratch (ttjax's compilation cache is not used).",
     no_args_is_help=True,
 )
 app.add_typer(bench_app, name="bench")
@@ -129,17 +129,22 @@ def cache_enabled() -> bool:
 
 def configure_jax(x64: bool = True, *, cache: bool = True) -> None:
     """Configure JAX at the CLI edge: float64 unless asked otherwise (the library itself follows its inputs),
-    and the persistent compilation cache in ``cache_dir()`` unless ``cache`` is False or the user turned it
-    off. Programs that compile in under a second are not cached (JAX's default threshold)."""
+    and the persistent compilation cache in ``cache_dir()`` (programs that compile in under a second are not
+    cached, JAX's default threshold).
+
+    ``cache=False`` (the benchmarks, whose compile times must be real) leaves the cache as JAX's own settings
+    have it: off unless e.g. ``JAX_COMPILATION_CACHE_DIR`` is set, as ``benchmarks/gpu.sh`` does on purpose
+    (the record's machine says which). ``--no-cache`` / ``TTJAX_NO_CACHE=1`` turns it off in every case.
+    """
     import jax
 
     jax.config.update("jax_enable_x64", x64)
-    if cache and cache_enabled():
+    if not cache_enabled():
+        jax.config.update("jax_enable_compilation_cache", False)
+    elif cache:
         jax.config.update("jax_enable_compilation_cache", True)
         jax.config.update("jax_compilation_cache_dir", str(cache_dir()))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    else:
-        jax.config.update("jax_enable_compilation_cache", False)
 
 
 @contextlib.contextmanager
