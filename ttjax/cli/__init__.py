@@ -153,11 +153,8 @@ def compiling(what: str) -> Iterator[None]:
     programs are kept). Prints nothing when stderr is not a terminal."""
     from rich.console import Console
 
-    if cache_enabled():
-        note = f"compiling on the first run only; cached in {cache_dir()}"
-    else:
-        note = "compiling: the cache is off (--no-cache), every run compiles"
-    with Console(stderr=True).status(f"{what} ({note}) …"):
+    note = f"first run only; cached in {cache_dir()}" if cache_enabled() else "--no-cache: every run"
+    with Console(stderr=True).status(f"{what}: compiling … ({note})"):
         yield
 
 
