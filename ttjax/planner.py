@@ -477,6 +477,7 @@ def compile_planner(
 
     names = ("q0", "qd0", "ball_pos", "ball_vel", "spin", "goal", "t_land", "q_rest")
     expected = dict(zip(names, (a.shape for a in args[:7] + args[8:]), strict=True))
+    kind_expected = jnp.dtype(dtype)
 
     def planner(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init=None):
         if warm_start and init is None:
@@ -486,9 +487,9 @@ def compile_planner(
         given = (q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest)
         for name, value in zip(names, given, strict=True):
             shape, kind = common.check_numeric(name, value)
-            if shape != expected[name] or kind != dtype:
+            if shape != expected[name] or kind != kind_expected:
                 raise ValueError(
-                    f"{name}: this planner was compiled for shape {expected[name]} {jnp.dtype(dtype).name}, "
+                    f"{name}: this planner was compiled for shape {expected[name]} {kind_expected.name}, "
                     f"got {shape} {kind.name}"
                 )
         prep = prep_exe(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init)
