@@ -87,7 +87,11 @@ def test_bad_option_is_one_named_line_and_exit_2(argv, named, monkeypatch):
 def test_cache_folder_and_switch(monkeypatch, tmp_path):
     monkeypatch.setenv(cli.CACHE_DIR_ENV, str(tmp_path / "c"))
     assert cli.cache_dir() == tmp_path / "c"
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jax-own"))
+    assert cli.cache_dir() == tmp_path / "c"  # ttjax's setting first
     monkeypatch.delenv(cli.CACHE_DIR_ENV)
+    assert cli.cache_dir() == tmp_path / "jax-own"  # then JAX's own (benchmarks/gpu.sh sets it)
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert cli.cache_dir() == tmp_path / "ttjax" / "jax"
     seen = []

@@ -113,9 +113,10 @@ def at_least(value: float, option: str, minimum: float, *, strict: bool = False)
 
 
 def cache_dir() -> Path:
-    """Folder of JAX's persistent compilation cache: ``$TTJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/ttjax/jax``,
-    else ``~/.cache/ttjax/jax``."""
-    override = os.environ.get(CACHE_DIR_ENV)
+    """Folder of JAX's persistent compilation cache: ``$TTJAX_CACHE_DIR``, else JAX's own
+    ``$JAX_COMPILATION_CACHE_DIR`` (e.g. ``benchmarks/gpu.sh``'s), else ``$XDG_CACHE_HOME/ttjax/jax``, else
+    ``~/.cache/ttjax/jax``."""
+    override = os.environ.get(CACHE_DIR_ENV) or os.environ.get("JAX_COMPILATION_CACHE_DIR")
     if override:
         return Path(override).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
