@@ -169,6 +169,10 @@ AXES: dict[str, tuple[Callable, Any]] = {
 }
 """Sweep axes: validator and default value."""
 
+CONFIG_KEYS: dict[str, tuple[str, ...]] = {"sweep": tuple(_SWEEP_KEYS), "sim": tuple(_SIM_KEYS), "axes": tuple(AXES)}
+"""The keys each section of a sweep config accepts (``[params.sim]`` / ``[params.model]`` take the fields of
+``ttjax.Params``); docs/sweep.md documents every one."""
+
 
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
