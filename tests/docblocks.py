@@ -41,6 +41,17 @@ def code_blocks(text: str, lang: str | None = None) -> list[Block]:
     return blocks
 
 
+def inline_code(text: str) -> list[str]:
+    """The inline code spans (`...`) of a Markdown text, in order (a span may cross a line break)."""
+    return [
+        child.content
+        for tok in _tokens(text)
+        if tok.type == "inline"
+        for child in tok.children or ()
+        if child.type == "code_inline"
+    ]
+
+
 def tables(text: str) -> list[tuple[str, list[list[str]]]]:
     """The tables of a Markdown text: (the heading they stand under, their body rows as lists of the cells'
     source text)."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 import tomllib
 
 import pytest
-from docblocks import ROOT, code_blocks
+from docblocks import ROOT, code_blocks, inline_code
 
 from ttjax.io import load_frame
 from ttjax.params import load_params
@@ -103,3 +103,46 @@ def test_readme_toml_blocks_load(blocks, tmp_path):
             for section, fields in data.items():
                 for key, value in fields.items():
                     assert getattr(getattr(p, section), key) == value, f"README.md:{b.line}: {section}.{key}"
+
+
+def cli_commands(text: str) -> list[list[str]]:
+    """The words after ``ttjax`` of every ttjax command the README shows: in bash blocks (comments dropped)
+    and in inline code spans that start with ``ttjax``."""
+    lines = [ln.split("#")[0] for b in code_blocks(text, "bash") for ln in b.code.splitlines()]
+    lines += [span for span in inline_code(text) if span.startswith("ttjax ")]
+    commands = []
+    for line in lines:
+        for part in line.split("&&"):
+            words = part.replace("[", " ").replace("]", " ").split()
+            if "ttjax" in words:
+                commands.append(words[words.index("ttjax") + 1 :])
+    return commands
+
+
+def check_cli(words: list[str], group) -> None:
+    """Raise AssertionError unless ``words`` name existing (sub)commands and only their options."""
+    cmd = group
+    for w in words:
+        if w.startswith("--"):
+            known = {o for p in cmd.params for o in (*p.opts, *p.secondary_opts)}
+            assert w.split("=")[0] in known, f"ttjax {' '.join(words)}: {w} is not an option of {cmd.name}"
+        elif hasattr(cmd, "commands"):
+            for name in w.split("|"):
+                assert name in cmd.commands, f"ttjax {' '.join(words)}: {name} is not a command of {cmd.name}"
+            cmd = cmd.commands[w.split("|")[0]]
+
+
+def test_readme_cli_commands_exist():
+    import typer
+
+    from ttjax.cli import app, bench, fit, plan, sweep  # noqa: F401  (the submodules register the commands)
+
+    group = typer.main.get_command(app)
+    commands = cli_commands(README.read_text())
+    assert sum(w[:1] == ["plan"] for w in commands) >= 1 and sum(w[:1] == ["fit"] for w in commands) >= 3
+    for words in commands:
+        check_cli(words, group)
+    with pytest.raises(AssertionError, match="--no-such-option"):
+        check_cli(["plan", "--pos", "0,0,0", "--no-such-option"], group)
+    with pytest.raises(AssertionError, match="nope"):
+        check_cli(["bench", "ball|nope"], group)
