@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -62,12 +61,8 @@ def test_example_fixture_is_a_bouncing_ball_set(example):
         assert TableParams().y_net < tr.pos[j, 1] < TableParams().y_edge  # on the robot's court
 
 
-def test_example_fixture_matches_its_generator(tmp_path):
-    script = Path(__file__).parent / "data" / "make_example_trials.py"
-    spec = importlib.util.spec_from_file_location("make_example_trials", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    out = module.main(tmp_path / "regenerated.csv")
+def test_example_fixture_matches_its_generator(tmp_path, example_generator):
+    out = example_generator.main(tmp_path / "regenerated.csv")
     assert out.read_bytes() == io.example_trials_path().read_bytes()
 
 
@@ -264,7 +259,54 @@ CSV_CASES = {
         "a",
         2,
         "x,y,z",
-        "units = 'mm'",
+        "positions look like millimetres",
+    ),
+    "millimetres near the origin": (  # a median |coordinate| of 200 alone would suggest centimetres
+        HEADER + "".join(f"a,{k / 60!r},0,{-300 + 80 * k},200\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like millimetres (as metres, the median |coordinate| would be 200 m and the median speed"
+        " 4800 m/s); set units = 'mm' in the frame config",
+    ),
+    "centimetres": (
+        HEADER + "".join(f"a,{k / 60!r},10,{-300 + 7 * k},-50\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like centimetres (as metres, the median |coordinate| would be 50 m and the median speed"
+        " 420 m/s); set units = 'cm' in the frame config",
+    ),
+    "centimetres, a fast ball": (  # a median speed of 2000 alone would suggest millimetres
+        HEADER + "".join(f"a,{k / 60!r},150,{-300 + 2000 * k / 60!r},-150\n" for k in range(12)),
+        "a",
+        2,
+        "x,y,z",
+        "positions look like centimetres (as metres, the median |coordinate| would be 150 m and the median speed"
+        " 2000 m/s); set units = 'cm' in the frame config",
+    ),
+    "milliseconds": (
+        HEADER + "".join(f"a,{1000 * k / 60:.3f},0.1,{-3.0 + 0.07 * k:.4f},-0.5\n" for k in range(12)),
+        "a",
+        2,
+        "t",
+        "times look like milliseconds (as seconds, the median sample interval would be 16.67 s, slower than any"
+        " ball tracker); set time_units = 'ms' in the frame config",
+    ),
+    "microseconds at 1 kHz": (
+        HEADER + "".join(f"a,{1000 * k},0.1,{-3.0 + 0.004 * k:.4f},-0.5\n" for k in range(12)),
+        "a",
+        2,
+        "t",
+        "times look like microseconds",
+    ),
+    "semicolons, a column missing": ("trial;t;x;y\n" + "a;0;1;2\n", None, 1, "z", "missing column 'z'"),
+    "semicolons, decimal commas, a bad number": (
+        HEADER.replace(",", ";") + "".join(_rows(3)).replace(",", ";") + "a;0,05;0,1;0,1,5;-0,5\n",
+        "a",
+        5,
+        "y",
+        "not a number: '0,1,5'",
     ),
     "wrong field count": (
         HEADER + "".join(_rows(3)) + "a,0.06,0.1,-2.7\n",
@@ -309,6 +351,82 @@ def test_short_trials_can_be_dropped(tmp_path):
     assert io.load_trials(path, min_points=5).names == ("a", "b")
 
 
+def _example_csv(
+    path: Path,
+    example: io.Trials,
+    *,
+    delimiter: str = ",",
+    decimal: str = ".",
+    encoding: str = "utf-8",
+    time_scale: float = 1.0,
+    scale: float = 1.0,
+    extra: dict[str, str] | None = None,
+) -> Path:
+    """The example trials as a CSV with times in 1/``time_scale`` s and positions in 1/``scale`` m; ``extra``
+    adds columns holding one text per column (each cell its name)."""
+    extra = extra or {}
+    number = lambda v: repr(float(v)).replace(".", decimal)
+    with open(path, "w", newline="", encoding=encoding) as f:
+        writer = csv.writer(f, delimiter=delimiter)
+        writer.writerow(["trial", "t", "x", "y", "z", *extra])
+        for tr in example:
+            for k in range(len(tr.t)):
+                p = tr.pos[k] / scale
+                writer.writerow([tr.name, number(tr.t[k] / time_scale), *map(number, p), *extra.values()])
+    return path
+
+
+@pytest.mark.parametrize(
+    ("delimiter", "decimal", "encoding"),
+    [
+        (",", ".", "utf-8-sig"),
+        (";", ".", "utf-8"),
+        (";", ",", "utf-8-sig"),
+        ("\t", ",", "utf-8"),
+        ("\t", ".", "utf-16"),
+    ],
+)
+def test_spreadsheet_csv_dialects_load(tmp_path, example, delimiter, decimal, encoding):
+    """Excel's "CSV UTF-8" (a byte-order mark), ';'-separated CSV with decimal commas, tab-separated text,
+    UTF-16 "Unicode text"."""
+    path = _example_csv(tmp_path / "sheet.csv", example, delimiter=delimiter, decimal=decimal, encoding=encoding)
+    _assert_same(io.load_trials(path), example, atol=0)
+
+
+def test_text_columns_are_ignored_with_a_warning(tmp_path, example):
+    path = _example_csv(tmp_path / "notes.csv", example, extra={"note": "bad throw", "rx": "0.5"})
+    lines = path.read_text().splitlines()
+    lines[3] = lines[3].replace("bad throw", "")  # an empty cell is fine in a text column, too
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match=r"notes\.csv: column 'note' is not numeric \(row 2: 'bad throw'\); ignored"):
+        got = io.load_trials(path)
+    _assert_same(got, example, atol=0)
+    assert list(got.extra) == ["rx"] and got.extra_mask["rx"][got.mask].all()
+
+
+def test_frame_config_declares_time_and_length_units(tmp_path, example):
+    """A recording in ms and mm, with ball velocities in mm/ms (= m/s): the velocities keep their values."""
+    path = _example_csv(tmp_path / "ms_mm.csv", example, time_scale=1e-3, scale=1e-3)
+    v = {tr.name: np.gradient(tr.pos, tr.t, axis=0) for tr in example}
+    text = path.read_text().splitlines()
+    rows = [row.split(",") for row in text[1:]]
+    counter = dict.fromkeys(v, 0)
+    for row in rows:
+        k, counter[row[0]] = counter[row[0]], counter[row[0]] + 1
+        row += [repr(float(c)) for c in v[row[0]][k]]
+    path.write_text("\n".join([text[0] + ",vx,vy,vz"] + [",".join(r) for r in rows]) + "\n")
+    with pytest.raises(DataError, match="set time_units = 'ms' in the frame config"):
+        io.load_trials(path)
+    with pytest.raises(DataError, match="set units = 'mm' in the frame config"):
+        io.load_trials(path, frame=_write(tmp_path / "ms.toml", 'time_units = "ms"\n'))
+    with pytest.raises(DataError, match=r"field 't': median sample interval 1\.667e-05 s, faster than any ball"):
+        io.load_trials(io.example_trials_path(), frame=tmp_path / "ms.toml")  # the example is in seconds
+    got = io.load_trials(path, frame=_write(tmp_path / "frame.toml", 'units = "mm"\ntime_units = "ms"\n'))
+    _assert_same(got, example, atol=1e-12)
+    for tr, ref in zip(got, example, strict=True):
+        np.testing.assert_allclose(np.stack([tr.extra[c] for c in ("vx", "vy", "vz")], -1), v[ref.name], rtol=1e-12)
+
+
 def _bad_mat(path: Path) -> None:
     ball = np.empty((1, 2), dtype=object)
     ball[0, 0], ball[0, 1] = np.zeros((12, 3)), np.zeros((3, 12))
@@ -343,7 +461,7 @@ def _mat_missing_variable(path: Path) -> None:
     ("writer", "suffix", "trial", "row", "field", "words"),
     [
         (_bad_mat, ".mat", "1", None, "ball", "transposed?"),
-        (_mat_missing_variable, ".mat", None, None, "time", "no variable 'time'"),
+        (_mat_missing_variable, ".mat", None, None, "time", "no variable 'time' (variables: times); name the"),
         (_bad_h5, ".h5", "bad", None, "pos", "expected shape (12, 3)"),
         (_bad_h5_nan, ".h5", "s1", 7, "y", "not finite"),
         (_bad_npz, ".npz", None, None, "x", "got shape (12, 2)"),
@@ -366,6 +484,31 @@ def test_unreadable_files_raise_data_error(tmp_path, name):
         path.write_bytes(b"")
     with pytest.raises(DataError, match=str(path)):
         io.load_trials(path)
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "row", "words"),
+    [
+        (
+            "latin1.csv",
+            "trial,t,x,y,z,note\na,0,0.1,-3,-0.5,\na,0.02,0.1,-2.9,-0.5,\na,0.03,0.1,-2.8,-0.5,tiré\n".encode("cp1252"),
+            4,
+            "not UTF-8 text (byte 0xe9); save it as CSV UTF-8",
+        ),
+        ("book.csv", b"PK\x03\x04\x14\x00\x06\x00\x08\x00\x00\x00!\x00", None, "a binary file, not CSV text"),
+        ("folder.csv", None, None, "a folder, not a trial file"),
+    ],
+)
+def test_files_that_are_not_csv_text(tmp_path, name, data, row, words):
+    """A Windows "CSV" export in cp1252, a workbook saved with a .csv name, a folder."""
+    path = tmp_path / name
+    if data is None:
+        path.mkdir()
+    else:
+        path.write_bytes(data)
+    with pytest.raises(DataError) as info:
+        io.load_trials(path)
+    assert (info.value.file, info.value.row) == (str(path), row) and words in str(info.value)
 
 
 def test_isolated_jumps_are_kept_but_flagged(tmp_path, example):
@@ -427,6 +570,12 @@ def test_frame_config_maps_a_table_centred_mm_recording_back(tmp_path, example, 
     np.testing.assert_allclose(got.extra["rny"][m], 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("field", ["scale", "time_scale"])
+def test_frame_scales_must_be_positive(field):
+    with pytest.raises(ValueError, match=f"Frame: {field} must be a positive number, got -0.001"):
+        io.Frame(**{field: -0.001})
+
+
 def test_partial_racket_columns_cannot_be_transformed(tmp_path):
     path = _write(tmp_path / "racket.csv", "trial,t,x,y,z,rx,ry\n" + "".join(r[:-1] + ",0,0\n" for r in _rows(12)))
     assert set(io.load_trials(path).extra) == {"rx", "ry"}  # without a frame they pass through
@@ -449,6 +598,8 @@ def test_table_frame_follows_table_params(tmp_path):
         ('unit = "mm"\n', "unit", "unknown key"),
         ('[table]\ncentre = [0, 0, 0]\ntoward_robot = "x"\n', "table.centre", "unknown key"),
         ('units = "inch"\n', "units", "unknown unit"),
+        ('units = ["mm"]\n', "units", "unknown unit"),
+        ('time_units = "min"\n', "time_units", "unknown unit 'min' (use one of 's', 'ms', 'us', 'ns')"),
         ('axes = ["y", "x", "z"]\n', "axes", "reflection"),
         ('axes = ["x", "x", "z"]\n', "axes", "twice"),
         ('axes = ["x", "y", "w"]\n', "axes[2]", "axis name"),
@@ -506,7 +657,7 @@ def test_trial_unpads_by_index_and_name(example):
 
 
 def test_split_is_deterministic_and_partitions():
-    many = io.make_trials([np.arange(5.0)] * 20, [np.zeros((5, 3))] * 20)
+    many = io.make_trials([np.arange(5.0) / 60] * 20, [np.zeros((5, 3))] * 20)
     a, b = io.split(many, 0.75, seed=3)
     a2, b2 = io.split(many, 0.75, seed=3)
     assert a.names == a2.names and b.names == b2.names
