@@ -25,9 +25,10 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
 * The model of L_A is piecewise quadratic: an inequality's shifted penalty switches on where
   μ + ρ(c + ∇c s) > 0. The step is solved on the piece at s = 0 and, when it lands on another, once more
   on the piece it lands on (the better of the two by the exact piecewise model, which also gives the
-  predicted decrease); a rejected Newton step is retried once with a second-order correction of the
-  constraints (``SolverConfig.second_order_correction``). Both keep large penalties from shrinking the
-  region to a crawl along nearly active or curved constraints (the Defensive Player's landing sets).
+  predicted decrease), which keeps large penalties from shrinking the region to a crawl along nearly
+  active constraints (the Defensive Player's landing and net sets). Optionally, a rejected Newton step is
+  retried once with a second-order correction of the constraints (``SolverConfig.second_order_correction``),
+  for strongly curved constraints.
 * Bounds (projected Newton): variables at a bound whose gradient points outwards are held; variables the
   step would carry across a bound are pinned there and the step is re-solved on that face (a second
   eigendecomposition), and a projected Cauchy step guarantees descent when projection still spoils it.
@@ -134,8 +135,10 @@ class SolverConfig:
         the inequalities active in the model), judged on L_A by values alone; if accepted, the next
         iteration evaluates the derivatives there. Cures the Maratos effect: along strongly curved
         constraints at a large penalty ρ, a step of length s along them costs ρ‖c(x + s)‖² ≈ ρκ²s⁴, so
-        without it the trust region shrinks to crawl along the constraints (the Defensive Player's hitting
-        and landing sets, whose optimum lies at the end of the hitting window).
+        without it the trust region shrinks to crawl along the constraints. Off by default: on the strike
+        problems, with the piecewise model, it changes few outcomes and costs an evaluation of the
+        constraints per rejected step (measured on 30 gun balls, 2-core CPU: Defensive Player 1.21 vs
+        1.47 ms per iteration, 27 vs 26 converged; Focused Player 17 vs 17.5 median iterations).
     """
 
     max_iterations: int = 50
@@ -155,7 +158,7 @@ class SolverConfig:
     check_args: bool = True
     newton_multipliers: bool = True
     hessian: str = "exact"
-    second_order_correction: bool = True
+    second_order_correction: bool = False
 
 
 HESSIANS = ("exact", "structured")
