@@ -16,7 +16,11 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    tick. An update replaces the current trajectory only if it is usable (``Plan.ok``: constraints and
    limits met, as ``ttjax.plan`` reports it), it hits later than ``min_hit_time`` and the ball is in front
    of the racket ([K18] §6 acceptance checks); a player that plans once is asked again only after an
-   unusable plan. Accepted updates after the first are counted.
+   unusable plan. Accepted updates after the first are counted. A re-plan is warm-started from the current
+   plan (its T shifted by the time since it was made, its face and solver multipliers kept), as [K18]'s
+   online corrections are, for players that take ``init`` (``ttjax.sim.players.accepts_init``). Trials
+   that do not want a plan at a planning tick are handed a non-finite ball, which every player reports
+   invalid without solver work, so a planning call costs the slowest ball that wants one.
 2. the arm: computed-torque control τ = M(q)(q̈_d + K_p e + K_d ė) + bias (``mjx.inverse``) clipped at the
    WAM's torque limits, then ``mjx.step``; or perfect tracking (``kinematic``).
 3. the ball: ``ttjax.contact.ball_tick``, RK4 of (9) with table, net and floor events inside the tick (the
@@ -58,10 +62,10 @@ from ttjax.contact import (
 )
 from ttjax.filter import FilterState
 from ttjax.params import Params
-from ttjax.plan_types import Plan
+from ttjax.plan_types import Plan, PlanStatus
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
-from ttjax.sim.players import get_player, hold_player
+from ttjax.sim.players import accepts_init, get_player, hold_player
 
 __all__ = [
     "SimEnv",
@@ -72,6 +76,7 @@ __all__ = [
     "step",
     "rollout",
     "simulate",
+    "warm_start",
     "make_simulator",
     "control_torque",
     "piece_start",
@@ -161,6 +166,7 @@ class State(NamedTuple):
     has_plan: jax.Array
     n_replans: jax.Array
     n_plan_calls: jax.Array
+    plan_iterations: jax.Array
     first_plan_time: jax.Array
     plan_est_error: jax.Array
     stats: Stats
@@ -177,7 +183,8 @@ class TrialResult(NamedTuple):
     per joint (kinematic mode: the inverse dynamics of the tracked motion). limit_violation: a joint left its
     position or speed range. torque_violation: a joint's torque reached its limit (MJX: the controller
     saturated; kinematic: the motion needs more torque than the WAM has). plan_est_error: the estimator's
-    ball position error when the first plan was accepted, m.
+    ball position error when the first plan was accepted, m. n_plan_calls: planner calls; plan_iterations:
+    solver iterations summed over them (0 for players without a solver).
     """
 
     outcome: jax.Array
@@ -193,6 +200,7 @@ class TrialResult(NamedTuple):
     torque_violation: jax.Array
     n_replans: jax.Array
     n_plan_calls: jax.Array
+    plan_iterations: jax.Array
     n_obs: jax.Array
     first_plan_time: jax.Array
     plan_est_error: jax.Array
@@ -215,9 +223,7 @@ def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> Stat
     dtype = q.dtype
     nan3 = jnp.full((3,), jnp.nan, dtype)
     nan = jnp.asarray(jnp.nan, dtype)
-    # with_start: every plan in the state carries t_start (0 for players without a hold), so that the
-    # placeholder and the players' plans share one pytree structure; it evaluates bit for bit as before.
-    plan = hold_player(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model).with_start()
+    plan = _placeholder_plan(q, pos, vel, spin, cond, cfg)
     data = None
     if not cfg.kinematic:
         from mujoco import mjx
@@ -265,12 +271,37 @@ def reset(key: jax.Array, cond: Conditions, cfg: SimConfig, env: SimEnv) -> Stat
         has_plan=jnp.zeros((), bool),
         n_replans=jnp.zeros((), jnp.int32),
         n_plan_calls=jnp.zeros((), jnp.int32),
+        plan_iterations=jnp.zeros((), jnp.int32),
         first_plan_time=nan,
         plan_est_error=nan,
         stats=Stats(zero7, zero7, jnp.zeros((), bool), jnp.zeros((), bool), jnp.asarray(jnp.inf, dtype)),
         init_pos=pos,
         init_vel=vel,
     )
+
+
+def _placeholder_plan(q, pos, vel, spin, cond: Conditions, cfg: SimConfig) -> Plan:
+    """The plan a trial holds before its first one: stay at q, with ``t_start`` and, for a player that
+    warm-starts, zero solver multipliers shaped like the player's (a cold start: zero multipliers and the
+    initial penalty), so that it shares one pytree structure with the players' plans."""
+    zero7 = jnp.zeros_like(q)
+    # with_start: every plan in the state carries t_start (0 for players without a hold); it evaluates bit
+    # for bit as without.
+    plan = hold_player(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model).with_start()
+    player = get_player(cfg.player)
+    if not accepts_init(player):
+        return plan
+    shapes = jax.eval_shape(player, q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model)
+    return plan._replace(multipliers=jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes.multipliers))
+
+
+def warm_start(state: State, t: jax.Array) -> Plan:
+    """The ``init`` of a re-plan at absolute time t (one trial): the current plan with T measured from t
+    (the time since it was made subtracted; face and multipliers kept), or, before the first plan, a plan
+    of status INVALID_BALL, which the players read as "start cold"."""
+    plan = state.plan
+    status = jnp.where(state.has_plan, plan.status, PlanStatus.INVALID_BALL).astype(plan.status.dtype)
+    return plan._replace(T=plan.T - (t - state.plan_start), status=status)
 
 
 def desired(state: State, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -501,7 +532,9 @@ def _select(mask, new, old):
 
 def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
     """Ask the player for (re-)plans where wanted and accept them by the checks of [K18] §6 (batched)."""
-    player = jax.vmap(get_player(cfg.player))
+    player_fn = get_player(cfg.player)
+    warm = accepts_init(player_fn)
+    player = jax.vmap(player_fn)
     t = states.tick * cfg.dt
     in_front = (states.est_pos[..., 1] < states.racket.pos[..., 1] - conds.sim.ball.ball_radius) & (
         states.est_vel[..., 1] > 0
@@ -515,23 +548,19 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
 
     def run(states: State) -> State:
         q_d, qd_d, _ = jax.vmap(desired)(states, t)
-        cand = player(
-            q_d,
-            qd_d,
-            states.est_pos,
-            states.est_vel,
-            conds.model_spin,
-            conds.goal,
-            conds.t_land,
-            conds.q_init,
-            conds.model,
-        )
-        cand = cand._replace(multipliers=None).with_start()
+        # A trial that does not want a plan gets a non-finite ball: invalid input, no solver iterations.
+        ball_pos = jnp.where(want[:, None], states.est_pos, jnp.nan)
+        args = (q_d, qd_d, ball_pos, states.est_vel, conds.model_spin, conds.goal, conds.t_land, conds.q_init)
+        if warm:
+            cand = player(*args, conds.model, jax.vmap(warm_start)(states, t))
+        else:
+            cand = player(*args, conds.model)._replace(multipliers=None)
+        cand = cand.with_start()
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
         # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
         # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.
         accept = want & cand.ok & (cand.T > cfg.min_hit_time) & finite
-        plan = _select(accept, cand, states.plan._replace(multipliers=None))
+        plan = _select(accept, cand, states.plan)
         return states._replace(
             plan=plan,
             plan_start=jnp.where(accept, t, states.plan_start),
@@ -544,6 +573,7 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
                 states.plan_est_error,
             ),
             n_plan_calls=states.n_plan_calls + want,
+            plan_iterations=states.plan_iterations + jnp.where(want, cand.iterations, 0),
         )
 
     return jax.lax.cond(jnp.any(want), run, lambda s: s, states)
@@ -568,6 +598,7 @@ def result(state: State, cond: Conditions) -> TrialResult:
         torque_violation=state.stats.torque_violation,
         n_replans=state.n_replans,
         n_plan_calls=state.n_plan_calls,
+        plan_iterations=state.plan_iterations,
         n_obs=state.n_obs,
         first_plan_time=state.first_plan_time,
         plan_est_error=state.plan_est_error,

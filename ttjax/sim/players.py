@@ -14,13 +14,19 @@ The simulator never depends on how a plan is made. ``get_player`` maps a name to
 * "hold": the arm stays where it is (a plan with q_f = q₀, q̇_f = 0), for tests.
 
 A ``PlayerFn`` takes unbatched arguments (the loop vmaps it over trials):
-``(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan``.
+``(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan``. A player that can be
+warm-started also takes ``init``, a previous ``Plan`` (or None) whose (q_f, q̇_f, T, face, multipliers)
+start its solver, T already measured from the new plan's start ([K18]'s online corrections; see
+``ttjax.planner.plan_one``); a plan of status INVALID_BALL in ``init`` means "no previous plan" (a cold
+start). ``accepts_init`` tells the loop whether to pass it: the planner players take it (the VHP ignores
+it), the built-ins do not.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 from collections.abc import Callable
 
 import jax.numpy as jnp
@@ -33,6 +39,7 @@ from ttjax.plan_types import Plan, PlanStatus
 __all__ = [
     "PlayerFn",
     "get_player",
+    "accepts_init",
     "is_player",
     "vhp_plane",
     "make_plan",
@@ -142,9 +149,9 @@ def _planner_player(name: str) -> PlayerFn:
     except ImportError as e:  # the planners live in ttjax.planner
         raise ValueError(f"player: {name!r} needs ttjax.planner, which is not available ({e})") from None
 
-    def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
+    def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, init=None) -> Plan:
         return planner.plan(
-            q0, qd0, ball_pos, ball_vel, player=name, spin=spin, goal=goal, t_land=t_land, params=params
+            q0, qd0, ball_pos, ball_vel, player=name, spin=spin, goal=goal, t_land=t_land, params=params, init=init
         )
 
     return player
@@ -170,6 +177,14 @@ def vhp_plane(name: str) -> float | None:
     except ValueError:
         return None
     return y if -3.0 < y < 0.0 else None
+
+
+def accepts_init(player: PlayerFn) -> bool:
+    """Whether a ``PlayerFn`` takes a warm start: it has a parameter named ``init`` (see module doc)."""
+    try:
+        return "init" in inspect.signature(player).parameters
+    except (TypeError, ValueError):  # a callable without an introspectable signature
+        return False
 
 
 def is_player(name) -> bool:

@@ -44,6 +44,10 @@ after the run ``summary.csv`` / ``summary.json`` (return rate per condition with
 PNG plots, each written atomically too. Re-running the same config in the same folder skips finished chunks:
 a killed sweep resumes with nothing lost or duplicated. A run holds ``out/.lock`` (an advisory lock holding
 its pid, released by the OS when the process dies), so a second run into the same folder is refused.
+
+On the CPU the static groups (player × estimator: one compiled program each) run concurrently, one per core
+(``parallel_groups``): XLA compiles and runs such a program on about one core, and compiling dominates a
+small sweep.
 """
 
 from __future__ import annotations
@@ -55,8 +59,10 @@ import itertools
 import json
 import math
 import os
+import threading
 import tomllib
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +80,7 @@ __all__ = [
     "check_destination",
     "folder_lock",
     "run_sweep",
+    "parallel_groups",
     "read_results",
     "summarize",
     "wilson",
@@ -497,7 +504,7 @@ def _rows(cfg: SweepConfig, chunk_id: int, items, result) -> dict[str, list]:
         cols[k] = r[k][:n].astype(bool)
     for k in ("hit_time", "hit_offset", "min_distance", "first_plan_time", "plan_est_error", "plan_T"):
         cols[k] = r[k][:n].astype(float)
-    for k in ("n_replans", "n_plan_calls", "n_obs", "plan_status"):
+    for k in ("n_replans", "n_plan_calls", "plan_iterations", "n_obs", "plan_status"):
         cols[k] = r[k][:n].astype(np.int32)
     for j, ax in enumerate("xyz"):
         cols[f"landing_{ax}"] = r["landing"][:n, j]
@@ -621,7 +628,8 @@ def run_sweep(
     file, holds a corrupt manifest or a *different* config's, or is held by another live run is refused
     (``SweepError``, see ``check_destination``). ``cache``: a caller-owned dict in which compiled simulators
     are kept across calls (e.g. a resumed run in the same process). ``progress``: a progress bar over trials
-    with an ETA, and a notice before each compile.
+    with an ETA, and a notice before each compile. Static groups run concurrently (``parallel_groups``;
+    one at a time with ``stop_after``); after an error or Ctrl-C the others stop after their current chunk.
     """
     out = Path(cfg.out if out is None else out)
     check_destination(cfg, out)
@@ -632,6 +640,19 @@ def run_sweep(
     with folder_lock(out):
         _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache)
     return out
+
+
+def parallel_groups() -> int:
+    """How many static groups (compiled programs) a sweep runs at once: on the CPU one per available core,
+    as XLA compiles and runs one small-batch program on about one core; on an accelerator one."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | None, plots: bool, cache: dict):
@@ -665,13 +686,18 @@ def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | N
             simulators[skey] = (make_simulator(scfg, env_cache[scfg.kinematic]), set())
         return simulators[skey]
 
-    def work(advance, say):
+    lock = threading.Lock()  # the simulator cache, the manifest and the counts, shared by the workers
+    stop = threading.Event()
+
+    def run_group(ks: list[int], advance, say):
+        """Simulate and write the chunks ``ks`` of one static group, in order."""
         nonlocal written
-        for k in todo:
-            if stop_after is not None and written >= stop_after:
-                return
+        for k in ks:
             ch = chunks[k]
-            sim, compiled = simulator(ch["static"])
+            with lock:
+                if stop.is_set() or (stop_after is not None and written >= stop_after):
+                    return
+                sim, compiled = simulator(ch["static"])
             if ch["batch"] not in compiled:
                 st = ch["static"]
                 say(
@@ -684,10 +710,29 @@ def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | N
             table = pa.table(_rows(cfg, k, ch["items"], result))
             name = f"chunk-{k:05d}.parquet"
             _write_atomic(out / name, lambda p, t=table: pq.write_table(t, p))
-            done[str(k)] = {"file": name, "rows": len(ch["items"])}
-            _manifest(out, cfg, chunks, done)
-            written += 1
-            advance(len(ch["items"]))
+            with lock:
+                done[str(k)] = {"file": name, "rows": len(ch["items"])}
+                _manifest(out, cfg, chunks, done)
+                written += 1
+                advance(len(ch["items"]))
+
+    def work(advance, say):
+        groups: dict[tuple, list[int]] = {}
+        for k in todo:
+            groups.setdefault(tuple(chunks[k]["static"].values()), []).append(k)
+        n_workers = 1 if stop_after is not None else min(len(groups), parallel_groups())
+        if n_workers <= 1:
+            for ks in groups.values():
+                run_group(ks, advance, say)
+            return
+        with ThreadPoolExecutor(n_workers) as pool:
+            futures = [pool.submit(run_group, ks, advance, say) for ks in groups.values()]
+            try:
+                for f in futures:
+                    f.result()
+            except BaseException:  # Ctrl-C or a failed group: the others stop after their current chunk
+                stop.set()
+                raise
 
     if progress:
         from rich.progress import (
