@@ -10,7 +10,9 @@ import pytest
 from ttjax import ball as ballmod
 from ttjax import kinematics, sim
 from ttjax.params import Params
+from ttjax.plan_types import PlanStatus
 from ttjax.sim.outcome import Outcome
+from ttjax.sim.players import accepts_init, get_player, hold_player
 
 DURATION = 1.0
 POSTURE = sim.INIT_POSTURES["centre"]
@@ -36,17 +38,43 @@ def _aimed_at_racket(restitution: float):
     )
 
 
+HOLD_T = 0.5  # the "hold" player's T, s
+
+
+def _hold_warm(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, init=None):
+    """The "hold" player, warm-started: a re-plan keeps the T of ``init`` (the current plan, which the loop
+    has shifted to the new plan's start), so correctly shifted warm starts never move the planned hit."""
+    plan = hold_player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params)
+    if init is None:
+        return plan
+    return plan._replace(T=jnp.where(init.status == PlanStatus.INVALID_BALL, plan.T, init.T))
+
+
 @pytest.fixture(scope="module")
 def frozen_run():
-    """One compiled batch of three trials with an arm that never moves ("hold" player)."""
+    """One compiled batch of three trials with an arm that never moves (the "hold" player, warm-started;
+    the first trial re-plans at 25 Hz)."""
     conds = [
-        sim.make_conditions(gun="left", posture="centre", topspin=100.0),  # a normal ball, spinning
+        sim.make_conditions(gun="left", posture="centre", topspin=100.0, replan_rate=25.0),  # a normal ball, spinning
         _aimed_at_racket(0.6),  # straight at the racket
         sim.make_conditions(gun="centre", gun_vel=(0.0, 7.5, 3.84), gun_vel_std=0.0),  # lands beyond the table
     ]
-    cfg = sim.SimConfig(player="hold", duration=DURATION)
+    cfg = sim.SimConfig(player=_hold_warm, duration=DURATION)
     result, trace = sim.make_simulator(cfg, record=True)(sim.trial_keys(3, len(conds)), sim.batch_conditions(conds))
     return conds, result, trace
+
+
+def test_replans_are_warm_started_from_the_current_plan(frozen_run):
+    _, result, _ = frozen_run
+    assert int(result.n_replans[0]) >= 5 and int(result.plan_iterations[0]) == 0
+    # every re-plan started from the current plan with T measured from its own start: the hit stays put
+    np.testing.assert_allclose(float(result.plan_T[0]), float(result.first_plan_time[0]) + HOLD_T, rtol=0, atol=1e-12)
+
+
+def test_only_planners_take_warm_starts():
+    assert all(accepts_init(get_player(p)) for p in ("vhp", "focused", "defensive"))
+    assert not any(accepts_init(get_player(p)) for p in ("hold", "plane", "vhp@-0.6"))
+    assert accepts_init(_hold_warm)
 
 
 def test_frozen_arm_flight_equals_predict(frozen_run):
