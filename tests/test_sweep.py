@@ -393,3 +393,37 @@ def test_stale_lock_of_a_dead_run_is_taken_over(tmp_path):
     assert (tmp_path / "manifest.json").exists()
     with folder_lock(tmp_path):
         assert (tmp_path / ".lock").read_text().strip() == str(os.getpid())
+
+
+def test_static_groups_run_concurrently_as_one_at_a_time(tmp_path, tiny, monkeypatch):
+    """On the CPU each static group (player x estimator) runs on its own worker; the results and the manifest
+    are those of a run one group at a time. (Both groups run the TINY sweep's compiled simulator: this tests
+    the runner, not the estimators.)"""
+    import threading
+
+    from ttjax.sim import loop
+    from ttjax.sim import sweep as sweepmod
+
+    compiled = next(iter(tiny["cache"]["simulators"].values()))[0]
+    threads: set = set()
+
+    def make_simulator(scfg, env=None, record=False):
+        def simulate(keys, conds):
+            threads.add(threading.get_ident())
+            return compiled(keys, conds)
+
+        return simulate
+
+    monkeypatch.setattr(loop, "make_simulator", make_simulator)
+    monkeypatch.setattr(sweepmod, "parallel_groups", lambda: 2)
+    cfg = parse_sweep({**TINY, "axes": {**TINY["axes"], "estimator": ["true", "ekf"]}})
+    assert len({tuple(ch["static"].values()) for ch in plan_chunks(cfg)}) == 2
+    par = run_sweep(cfg, tmp_path / "par", progress=False, plots=False)
+    assert len(threads) == 2 and threading.get_ident() not in threads
+    threads.clear()
+    seq = run_sweep(cfg, tmp_path / "seq", progress=False, plots=False, stop_after=len(plan_chunks(cfg)))
+    assert threads == {threading.get_ident()}
+    cols = ["chunk", "condition", "trial", "estimator", "outcome", "init_pos_x", "init_vel_y"]
+    assert read_results(par).select(cols).equals(read_results(seq).select(cols))
+    manifest = lambda out: json.loads((out / "manifest.json").read_text())["done"]
+    assert manifest(par) == manifest(seq) and len(manifest(par)) == len(plan_chunks(cfg))

@@ -17,9 +17,8 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    limits met, as ``ttjax.plan`` reports it), it hits later than ``min_hit_time`` and the ball is in front
    of the racket ([K18] §6 acceptance checks); a player that plans once is asked again only after an
    unusable plan. Accepted updates after the first are counted. A re-plan is warm-started from the current
-   plan if it converged (its T shifted by the time since it was made, its face and solver multipliers
-   kept), as [K18]'s online corrections are, for players that take ``init``
-   (``ttjax.sim.players.accepts_init``); see ``warm_start``. Trials
+   plan (its T shifted by the time since it was made, its face and solver multipliers kept), as [K18]'s
+   online corrections are, for players that take ``init`` (``ttjax.sim.players.accepts_init``). Trials
    that do not want a plan at a planning tick are handed a non-finite ball, which every player reports
    invalid without solver work, so a planning call costs the slowest ball that wants one.
 2. the arm: computed-torque control τ = M(q)(q̈_d + K_p e + K_d ė) + bias (``mjx.inverse``) clipped at the
@@ -298,13 +297,10 @@ def _placeholder_plan(q, pos, vel, spin, cond: Conditions, cfg: SimConfig) -> Pl
 
 def warm_start(state: State, t: jax.Array) -> Plan:
     """The ``init`` of a re-plan at absolute time t (one trial): the current plan with T measured from t
-    (the time since it was made subtracted; face and multipliers kept), or, before the first plan or when
-    the current plan did not converge, a plan of status INVALID_BALL, which the players read as "start
-    cold". A MAX_ITERATIONS plan is where the solver got stuck: measured on the Focused Player (48 gun
-    balls, 25 Hz), re-plans from it took 74 iterations on average against 18 from a converged plan."""
+    (the time since it was made subtracted; face and multipliers kept), or, before the first plan, a plan
+    of status INVALID_BALL, which the players read as "start cold"."""
     plan = state.plan
-    warm = state.has_plan & (plan.status == PlanStatus.CONVERGED)
-    status = jnp.where(warm, plan.status, PlanStatus.INVALID_BALL).astype(plan.status.dtype)
+    status = jnp.where(state.has_plan, plan.status, PlanStatus.INVALID_BALL).astype(plan.status.dtype)
     return plan._replace(T=plan.T - (t - state.plan_start), status=status)
 
 
