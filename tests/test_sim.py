@@ -249,11 +249,16 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     return res, plan0, ver0, ver_acc, k_ask * cfg.dt
 
 
-# The Focused Player agreed with the planner before the fix too (it converges and hits early), so its
-# compiled loop (≈ 100 s on a 2-core CPU) runs with the slow tests; the two players that disagreed run here.
+# The optimising players' compiled loops (≈ 100 s for the Focused, ≈ 200 s for the Defensive Player on a
+# 2-core CPU) run with the slow tests (`-m slow`), which keeps the default suite within its 10 minutes; the
+# VHP, whose plans hold before the strike (``Plan.t_start``) and which disagreed before the fix, runs here.
 @pytest.fixture(
     scope="module",
-    params=[pytest.param("focused", marks=pytest.mark.slow), "defensive", "vhp@-0.6"],
+    params=[
+        pytest.param("focused", marks=pytest.mark.slow),
+        pytest.param("defensive", marks=pytest.mark.slow),
+        "vhp@-0.6",
+    ],
 )
 def loop_vs_planner(request):
     """One compiled closed loop per player on three balls of seed 7 (for the defensive player a
