@@ -50,27 +50,28 @@ def test_fit_example_recovers_the_generators_parameters(tmp_path, example_genera
     assert len(record["spin_prior"]["mean_rad_s"]) == 3
 
 
-def _clean_error(r, *words: str) -> None:
-    """Exit code 2, and the error is one line holding ``words``, without a traceback."""
+def _clean_error(r, *words: str) -> str:
+    """Exit code 2, and the error is one line holding ``words``, without a traceback; returns that line."""
     assert r.exit_code == 2, r.output
     assert "Traceback" not in r.output
     line = next(line for line in r.output.splitlines() if line.startswith("error: "))
     for w in words:
         assert w in line, r.output
+    return line
 
 
 def test_bad_data_is_a_clean_error(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("trial,t,x,y,z\n0,0.0,0,-4,-0.7\n0,0.1,0,-3.9,oops\n")
     r = CliRunner().invoke(app, ["fit", str(bad), "--out", str(tmp_path / "o")])
-    _clean_error(r, "bad.csv", "row 3", "field 'z'", "not a number: 'oops'")
+    assert _clean_error(r, "bad.csv", "row 3", "field 'z'", "not a number: 'oops'")
 
 
 def test_bad_estimate_name_is_a_clean_error(tmp_path):
     r = CliRunner().invoke(
         app, ["fit", str(example_trials_path()), "--estimate", "+ball.gravty", "--out", str(tmp_path / "o")]
     )
-    _clean_error(r, "ball.gravty")
+    assert _clean_error(r, "ball.gravty")
 
 
 def _milliseconds(path, note: bool = False):
@@ -87,7 +88,7 @@ def test_milliseconds_are_a_clean_error_with_the_fix(tmp_path):
     """Before, this fit exited 0 with every parameter at its base value."""
     data = _milliseconds(tmp_path / "ms.csv", note=True)
     r = CliRunner().invoke(app, ["fit", str(data), "--out", str(tmp_path / "o")])
-    _clean_error(r, "ms.csv", "field 't'", "times look like milliseconds", "set time_units = 'ms'")
+    assert _clean_error(r, "ms.csv", "field 't'", "times look like milliseconds", "set time_units = 'ms'")
     assert "warning: " + f"{data}: column 'note' is not numeric (row 2: 'a note'); ignored" in r.output.splitlines()
 
 
@@ -99,9 +100,9 @@ def test_mat_variable_names_are_an_option(tmp_path):
     mat = tmp_path / "run.mat"
     scipy.io.savemat(mat, {"tt": tt, "bb": bb})
     run = lambda *extra: CliRunner().invoke(app, ["fit", str(mat), *extra, "--out", str(tmp_path / "o")])
-    _clean_error(run(), "run.mat", "no variable 'time' (variables: tt, bb)", "--mat-vars TIME,BALL")
-    _clean_error(run("--mat-vars", "tt,bb"), "run.mat", "times look like milliseconds")  # tt and bb were read
-    _clean_error(run("--mat-vars", "tt"), "--mat-vars: expected two names TIME,BALL, got 'tt'")
+    assert _clean_error(run(), "run.mat", "no variable 'time' (variables: tt, bb)", "--mat-vars TIME,BALL")
+    assert _clean_error(run("--mat-vars", "tt,bb"), "run.mat", "times look like milliseconds")  # tt and bb were read
+    assert _clean_error(run("--mat-vars", "tt"), "--mat-vars: expected two names TIME,BALL, got 'tt'")
 
 
 @pytest.mark.parametrize(
@@ -117,11 +118,11 @@ def test_impossible_parameters_are_a_clean_error(tmp_path, text, words):
     base = tmp_path / "base.toml"
     base.write_text(text)
     r = CliRunner().invoke(app, ["fit", str(example_trials_path()), "--params", str(base), "--out", str(tmp_path)])
-    _clean_error(r, "base.toml", words)
+    assert _clean_error(r, "base.toml", words)
 
 
 def test_frame_config_errors_keep_their_brackets(tmp_path):
     frame = tmp_path / "frame.toml"
     frame.write_text('axes = ["x", "y", "z"]\n[table]\ncenter = [0, 0, 0]\ntoward_robot = "x"\n')
     r = CliRunner().invoke(app, ["fit", str(example_trials_path()), "--config", str(frame), "--out", str(tmp_path)])
-    _clean_error(r, "frame.toml", "field 'axes': cannot be combined with [table]")
+    assert _clean_error(r, "frame.toml", "field 'axes': cannot be combined with [table]")
