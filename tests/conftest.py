@@ -23,7 +23,7 @@ def shared_data() -> Path:
 
 @pytest.fixture
 def example_generator():
-    """tests/data/make_example_trials.py as a module: how ``ttjax.io.example_trials_path()`` was made (its
+    """tests/data/make_example_trials.py as a module: how ``ttjax.data.trials.example_trials_path()`` was made (its
     true ball parameters, rebound factors, noise)."""
     spec = importlib.util.spec_from_file_location("make_example_trials", TEST_DATA / "make_example_trials.py")
     module = importlib.util.module_from_spec(spec)

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import ttjax
-from ttjax.planner import compile_planner
-from ttjax.players import vhp
+from ttjax.planning.planner import compile_planner
+from ttjax.planning.players import vhp
 
 Q0 = np.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
 POS, VEL = np.array([0.0, -3.3, -0.35]), np.array([0.0, 3.8, 1.8])

@@ -16,7 +16,7 @@ import tomllib
 import pytest
 from docblocks import ROOT, code_blocks, inline_code
 
-from ttjax.io import load_frame
+from ttjax.data.trials import load_frame
 from ttjax.params import load_params
 
 README = ROOT / "README.md"
@@ -95,7 +95,7 @@ def test_readme_toml_blocks_load(blocks, tmp_path):
         path = tmp_path / f"block{i}.toml"
         path.write_text(b.code)
         data = tomllib.loads(b.code)
-        if "units" in data:  # a recording's frame (ttjax.io)
+        if "units" in data:  # a recording's frame (ttjax.data.trials)
             load_frame(path)
         else:  # a parameters file
             assert set(data) <= {"ball", "table", "wam"}, f"README.md:{b.line}"

@@ -7,10 +7,10 @@ estimates ball parameters from recorded data, and evaluates players in batched M
 
 The public API:
   ttjax.Params, ttjax.BallParams, ttjax.TableParams, ttjax.WAMParams, ttjax.load_params, ttjax.save_params
-  ttjax.ball        flight, table rebound, racket contact, prediction with differentiable events
-  ttjax.kinematics  WAM racket pose, normal and velocity
-  ttjax.plan        strike planning (see ttjax.planner)
-  ttjax.fit         parameter estimation from recorded trials (see ttjax.sysid)
+  ttjax.physics.ball        flight, table rebound, racket contact, prediction with differentiable events
+  ttjax.physics.kinematics  WAM racket pose, normal and velocity
+  ttjax.plan        strike planning (see ttjax.planning.planner)
+  ttjax.fit         parameter estimation from recorded trials (see ttjax.estimation.sysid)
   ttjax.simulate    batched closed-loop MJX rollouts (see ttjax.sim)
 """
 
@@ -29,29 +29,20 @@ _ATTRS = {
     "ParamsError": ("ttjax.params", "ParamsError"),
     "load_params": ("ttjax.params", "load_params"),
     "save_params": ("ttjax.params", "save_params"),
-    "plan": ("ttjax.planner", "plan"),
-    "Plan": ("ttjax.planner", "Plan"),
-    "fit": ("ttjax.sysid", "fit"),
+    "plan": ("ttjax.planning.planner", "plan"),
+    "Plan": ("ttjax.planning.planner", "Plan"),
+    "fit": ("ttjax.estimation.sysid", "fit"),
     "simulate": ("ttjax.sim", "simulate"),
 }
 _SUBMODULES = {
-    "ball",
-    "kinematics",
     "params",
-    "trajectory",
-    "planner",
-    "solve",
-    "filter",
-    "io",
-    "sysid",
+    "physics",
+    "optim",
+    "planning",
+    "estimation",
+    "data",
     "sim",
-    "scene",
-    "verify",
-    "ik",
-    "targets",
-    "players",
-    "warmstart",
-    "plan_types",
+    "experiments",
 }
 
 

@@ -1,4 +1,4 @@
-"""Regenerate ``ttjax/data/example_trials.csv``, the synthetic fixture of ``ttjax.io.example_trials_path``.
+"""Regenerate ``ttjax/data/example_trials.csv``, the synthetic fixture of ``ttjax.data.trials.example_trials_path``.
 
 Five balls from the MPI simulator's centre ball gun (SCIENCE.md §1: position (0, −4.11, −0.76), velocity about
 (0, 4.00, 3.84) m/s) fly with gravity and quadratic drag b̈ = g − C_D‖ḃ‖ḃ (no spin), bounce once on the

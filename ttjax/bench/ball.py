@@ -8,9 +8,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from ttjax import ball
 from ttjax.bench.common import compile_time, median_time, report
 from ttjax.params import Params
+from ttjax.physics import ball
 
 
 def gun_balls(n: int, seed: int = 0) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -2,10 +2,10 @@
 
 Closed-loop trials are recorded from ``ttjax.sim`` (kinematic arm, "plane" player, 2 ms RK4 ticks)
 with hidden ball parameters different from the defaults of ``ttjax.params``, seen by a 60 Hz camera with
-noise and outliers (``ttjax.sim.calibrate.record_trials``). The same trials are fitted
+noise and outliers (``ttjax.estimation.rollout.record_trials``). The same trials are fitted
 
-* through rollouts of the simulator's own stepping (``ttjax.sim.calibrate.calibrate``), and
-* directly, through the filter's RK4 transition between the samples (``ttjax.sysid.fit``), on all samples and
+* through rollouts of the simulator's own stepping (``ttjax.estimation.rollout.calibrate``), and
+* directly, through the filter's RK4 transition between the samples (``ttjax.estimation.sysid.fit``), on all samples and
   on the incoming flight only (the samples before each strike: C_D, ε_t, μ_t), which separates the flight /
   bounce discretisation from the racket model;
 
@@ -32,7 +32,7 @@ HIDDEN = {"C_D": 1.2 * 0.141, "eps_t": 0.93, "mu_t": 0.15, "eps_r": 0.75, "kappa
 
 def hidden_params(values: dict[str, float] = HIDDEN, base: Params | None = None) -> Params:
     """``base`` (default ``Params()``) with the ball globals named by symbol replaced."""
-    from ttjax.sim.calibrate import SYMBOLS
+    from ttjax.estimation.rollout import SYMBOLS
 
     base = Params() if base is None else base
     fields = {SYMBOLS[k].split(".")[1]: float(v) for k, v in values.items()}
@@ -41,7 +41,7 @@ def hidden_params(values: dict[str, float] = HIDDEN, base: Params | None = None)
 
 def _before_strike(trials, strike):
     """The trials cut before their strike sample (the incoming flight and bounce only)."""
-    from ttjax.io import make_trials
+    from ttjax.data.trials import make_trials
 
     lengths = np.asarray(trials.lengths)
     keep = [int(s) if s >= 0 else int(m) for s, m in zip(strike, lengths, strict=True)]
@@ -52,10 +52,10 @@ def _before_strike(trials, strike):
 def model_errors(trials, truth, params: Params, dt: float) -> dict[str, float]:
     """RMS and max distance (m) of each forward model's positions from the simulator's noise-free ball, at the
     true initial states, spins and parameters: the rollout (simulator stepping, racket interpolated between the
-    camera frames) and the direct model (RK4 over each sample interval, ``ttjax.sysid``)."""
-    from ttjax import sysid
-    from ttjax.filter import RacketSample, pad_batch
-    from ttjax.sim.calibrate import predict_trials
+    camera frames) and the direct model (RK4 over each sample interval, ``ttjax.estimation.sysid``)."""
+    from ttjax.estimation import sysid
+    from ttjax.estimation.ekf import RacketSample, pad_batch
+    from ttjax.estimation.rollout import predict_trials
 
     mask = np.asarray(trials.mask, bool)
     n, length = mask.shape
@@ -92,8 +92,9 @@ def run(
     seed: int = 0,
     dt: float = 0.002,
 ) -> dict:
-    from ttjax import sim, sysid
-    from ttjax.sim import calibrate as cal
+    from ttjax import sim
+    from ttjax.estimation import rollout as cal
+    from ttjax.estimation import sysid
 
     truth_params = hidden_params()
     names = tuple(cal.SYMBOLS[s] for s in HIDDEN)

@@ -1,6 +1,6 @@
 """`ttjax bench fit`: parameter estimation speed and accuracy ([K18] App. A, Table A.3, Fig. 10).
 
-* synthetic: 100 trials from ``ttjax.sysid.simulate_trials`` (5 mm noise, 3 % outliers, 60 Hz) with known
+* synthetic: 100 trials from ``ttjax.estimation.sysid.simulate_trials`` (5 mm noise, 3 % outliers, 60 Hz) with known
   parameters; time of a full fit (all parameters) after compilation, and the recovery errors;
 * real data (``../shared/data`` where present): estimates next to [K18] Table A.3 (g fixed; once more with g
   freed, to show the flags), and the prediction error of held-out trials (filter on the first 12
@@ -31,9 +31,9 @@ TABLE_A3 = {
 
 
 def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int = 0) -> dict:
-    from ttjax import sysid
-    from ttjax.filter import predict_rest
-    from ttjax.io import load_trials, split
+    from ttjax.data.trials import load_trials, split
+    from ttjax.estimation import sysid
+    from ttjax.estimation.ekf import predict_rest
 
     truth = dataclasses.replace(Params(), table=dataclasses.replace(Params().table, z=-0.94))
     trials, _ = sysid.simulate_trials(n_trials, truth, seed=seed, racket=True, duration=(0.75, 0.85))

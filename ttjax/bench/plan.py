@@ -10,7 +10,7 @@
   only a cache look-up), and batch 1 compiled once for latency and throughput;
 * success: balls from the ball-gun distributions of SCIENCE.md §1 (left, centre, right; std 0.05 on
   position and velocity), the arm starting from the MPI posture of the same name, one plan from the true
-  ball state 0.2 s after launch, executed by ``ttjax.verify``; the fraction of valid balls (legal bounce
+  ball state 0.2 s after launch, executed by ``ttjax.planning.verify``; the fraction of valid balls (legal bounce
   on the robot's court) returned legally. Optionally with 3000 rpm topspin known to the planner.
 """
 
@@ -26,13 +26,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax import ball, targets
 from ttjax.bench.common import print_table, write_record
 from ttjax.params import Params
-from ttjax.plan_types import PlanStatus
-from ttjax.planner import PlannerConfig, compile_planner, prepare
-from ttjax.players import common
-from ttjax.verify import Outcome, verify_plan
+from ttjax.physics import ball
+from ttjax.planning import strike, targets
+from ttjax.planning.planner import PlannerConfig, compile_planner, prepare
+from ttjax.planning.types import PlanStatus
+from ttjax.planning.verify import Outcome, verify_plan
 
 GUNS = {
     "left": ((0.4, -4.11, -0.76), (-1.08, 4.80, 3.84)),
@@ -149,7 +149,7 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
 
     out = {"balls": n}
     out["prediction"], preds = _timed_phase(predict, [(b[2], b[3], b[4]) for b in balls])
-    window = lambda pred, q0: common.hitting_window(pred, q0, params)
+    window = lambda pred, q0: strike.hitting_window(pred, q0, params)
     out["window"], windows = _timed_phase(window, [(p, b[0]) for p, b in zip(preds, balls, strict=True)])
 
     def table(pred, w, goal, t_land, t_lo):
@@ -157,7 +157,7 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
 
     calls = [(p, b[4], b[5], b[6], win.t_lo) for p, b, win in zip(preds, balls, windows, strict=True)]
     out["racket_table"], tables = _timed_phase(table, calls)
-    ik = lambda tab, q0, t_guess, q_rest: common.initial_guess(tab, q0, t_guess, params, comfort=q_rest)
+    ik = lambda tab, q0, t_guess, q_rest: strike.initial_guess(tab, q0, t_guess, params, comfort=q_rest)
     calls = [(tab[0], b[0], win.t_guess, b[8]) for tab, b, win in zip(tables, balls, windows, strict=True)]
     out["ik_start"], _ = _timed_phase(ik, calls)
     out["prepare"], _ = _timed_phase(lambda *a: prepare(*a, config=config), balls)
@@ -185,7 +185,7 @@ def throughput(
 
 
 def success(player: str, n: int, config: PlannerConfig, spin=None, seed: int = 3) -> dict:
-    from ttjax.planner import plan
+    from ttjax.planning.planner import plan
 
     out = {}
     for side in GUNS:

@@ -8,11 +8,11 @@ sends the ball diagonally across to the robot's right half. Every ball is propag
 the model and planned once from its true state, the arm starting at the MPI "left" posture (SCIENCE.md §3;
 the posture of ``bench.plan`` for the left gun), landing goal the centre of the opponent's court, T_land
 0.6 s. Players: VHP at y = −0.7, −0.6, −0.5, −0.4 m ([M11], ``players.vhp``), Focused and Defensive
-([K18] §4). Outcomes by ``ttjax.verify.verify_plan``; a plan that is not usable (status other than
+([K18] §4). Outcomes by ``ttjax.planning.verify.verify_plan``; a plan that is not usable (status other than
 CONVERGED / MAX_ITERATIONS) counts as missed. Published: VHP 31, 37, 28, 29 of 50; FP returns 26 balls
 more than VHP.
 
-``warmstart_effect``: a k-NN library ([K18] Figs. 7–8, ``ttjax.warmstart``) built from ``library_balls``
+``warmstart_effect``: a k-NN library ([K18] Figs. 7–8, ``ttjax.planning.warmstart``) built from ``library_balls``
 balls of the same distribution (another seed) initialises FP and DP on the Table-2 balls; reported are the
 mean solver iterations and the returns, cold versus warm, the returns of the library used directly as a
 player (Fig. 7a), and both again for test distributions whose mean position is shifted along x (Fig. 7b).
@@ -28,13 +28,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax import ball, targets, warmstart
 from ttjax.bench.common import report
 from ttjax.params import Params
-from ttjax.plan_types import Plan, PlanStatus
-from ttjax.planner import PlannerConfig, plan
-from ttjax.players import vhp
-from ttjax.verify import Outcome, verify_plan
+from ttjax.physics import ball
+from ttjax.planning import targets, warmstart
+from ttjax.planning.planner import PlannerConfig, plan
+from ttjax.planning.players import vhp
+from ttjax.planning.types import Plan, PlanStatus
+from ttjax.planning.verify import Outcome, verify_plan
 
 __all__ = ["MU_POS", "MU_VEL", "Q_START", "Y_PLANES", "sample_balls", "evaluate", "table2", "warmstart_effect", "run"]
 

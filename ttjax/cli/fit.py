@@ -1,6 +1,6 @@
 """`ttjax fit DATA...`: estimate ball-model parameters from recorded trials ([K18] App. A): directly through the
-filter's model (``ttjax.sysid``) or through rollouts of the simulator's own stepping (``--engine rollout``,
-``ttjax.sim.calibrate``), which calibrates ``ttjax.sim`` to the data."""
+filter's model (``ttjax.estimation.sysid``) or through rollouts of the simulator's own stepping (``--engine rollout``,
+``ttjax.estimation.rollout``), which calibrates ``ttjax.sim`` to the data."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
 _CONFIG = typer.Option(
     None,
     "--config",
-    help="Frame TOML of the recording (ttjax.io.load_frame): its axes, origin, units and time_units.",
+    help="Frame TOML of the recording (ttjax.data.trials.load_frame): its axes, origin, units and time_units.",
 )
 _MAT_VARS = typer.Option(
     "time,ball", "--mat-vars", help="Names of the time and position variables in .mat files, as TIME,BALL."
@@ -45,8 +45,8 @@ _ESTIMATE = typer.Option(
 _ENGINE = typer.Option(
     "direct",
     "--engine",
-    help="direct: the filter's RK4 model between the samples (ttjax.sysid.fit); rollout: batched rollouts of the"
-    " simulator's 2 ms RK4 ticks with its in-step events and racket contact (ttjax.sim.calibrate), so"
+    help="direct: the filter's RK4 model between the samples (ttjax.estimation.sysid.fit); rollout: batched rollouts of the"
+    " simulator's 2 ms RK4 ticks with its in-step events and racket contact (ttjax.estimation.rollout), so"
     " params.toml calibrates the simulator.",
 )
 _DT = typer.Option(0.002, "--dt", help="Rollout engine: the simulator's control tick, s.")
@@ -74,7 +74,7 @@ def fit(
     from rich.console import Console
     from rich.table import Table
 
-    from ttjax.io import DataError, load_many
+    from ttjax.data.trials import DataError, load_many
     from ttjax.params import Params, ParamsError, load_params, save_params
 
     console = Console()
@@ -101,7 +101,7 @@ def fit(
     if not dt > 0:
         _fail(console, f"--dt: must be positive, got {dt}")
 
-    from ttjax import sysid
+    from ttjax.estimation import sysid
 
     names = None if estimate is None else [n for n in estimate.split(",") if n.strip()]
     try:
@@ -110,7 +110,7 @@ def fit(
         _fail(console, f"--{e}")
     with console.status(f"fitting {trials.n_trials} trials (model {model!r}, {engine}; the first run compiles)"):
         if engine == "rollout":
-            from ttjax.sim.calibrate import calibrate
+            from ttjax.estimation.rollout import calibrate
 
             result = calibrate(trials, estimate=resolved, params=base, dt=dt)
         else:
@@ -136,7 +136,7 @@ def fit(
     spin, spin_std = result.spin_prior()
     console.print(
         f"spin prior for the filter (fit.json 'spin_prior'): ω = ({', '.join(f'{v:.0f}' for v in spin)})"
-        f" ± {spin_std:.0f} rad/s; use it with ttjax.sysid.FitResult.filter_config",
+        f" ± {spin_std:.0f} rad/s; use it with ttjax.estimation.sysid.FitResult.filter_config",
         highlight=False,
     )
 
@@ -179,8 +179,8 @@ def _plots(trials, result, base, out: Path) -> dict:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ttjax.filter import predict_rest
-    from ttjax.sysid import FitConfig
+    from ttjax.estimation.ekf import predict_rest
+    from ttjax.estimation.sysid import FitConfig
 
     pos, mask, t = np.asarray(trials.pos), np.asarray(trials.mask, bool), np.asarray(trials.t)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))

@@ -2,7 +2,7 @@
 
 Two results are printed, each under its own label: the planner's ``solver status`` (``PlanStatus``: was a
 plan found within the constraints and joint limits?) and, for a usable plan, the ``executed outcome`` of
-running it kinematically against the ball (``ttjax.verify``: returned, missed, net, out). A ``note`` says in
+running it kinematically against the ball (``ttjax.planning.verify``: returned, missed, net, out). A ``note`` says in
 one line why they disagree when they do. A failed plan prints only its status and reason: its arrays are a
 solver's last iterate, not a strike.
 """
@@ -64,8 +64,8 @@ def plan_summary(plan, check, player: str, tolerance: float) -> dict:
     plan (``check`` is None for a failed one). Non-finite numbers become None (valid JSON)."""
     import numpy as np
 
-    from ttjax.plan_types import PlanStatus, status_name, status_reason
-    from ttjax.verify import outcome_name
+    from ttjax.planning.types import PlanStatus, status_name, status_reason
+    from ttjax.planning.verify import outcome_name
 
     number = lambda a: float(a) if np.isfinite(a) else None
     array = lambda a, d: [v if math.isfinite(v) else None for v in np.asarray(a, float).round(d).tolist()]
@@ -160,8 +160,8 @@ def plan_command(
     configure_jax(True)
     import numpy as np
 
-    from ttjax.planner import PlannerConfig
-    from ttjax.verify import verify_plan
+    from ttjax.planning.planner import PlannerConfig
+    from ttjax.planning.verify import verify_plan
 
     config = PlannerConfig()
     with compiling(f"planning for the {player} player"):

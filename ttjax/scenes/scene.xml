@@ -21,7 +21,7 @@
                handle table rebounds ([K18] eqs. 10-13), racket impacts (eqs. 14-16) and the net/floor, so
                the ball flies freely in MuJoCo. To let MuJoCo collide it with the table, net and floor
                instead, set the ball geom's contype and conaffinity to 4
-               (ttjax.scene.set_ball_contacts(model, True)); MuJoCo's soft contacts then need solref /
+               (ttjax.physics.scene.set_ball_contacts(model, True)); MuJoCo's soft contacts then need solref /
                solimp tuned to reproduce the restitution 0.883 and friction 0.102 of [K18] Table A.3.
   Friction combines by the maximum of the two geoms, so the table's 0.102 (= mu_t) governs ball-table
   contact and the arm's 0.8 governs arm-table contact. Soft contact keeps MuJoCo's default

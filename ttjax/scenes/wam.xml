@@ -1,8 +1,8 @@
 <!--
   Barrett WAM, 7 DoF, hanging from a ceiling mount, holding a table tennis racket.
 
-  Kinematics: the MPI Tuebingen chain of SCIENCE.md §3, the same one ttjax.kinematics implements, so every
-  body frame here coincides with a frame of ttjax.kinematics.link_frames (tests/test_scene.py checks this):
+  Kinematics: the MPI Tuebingen chain of SCIENCE.md §3, the same one ttjax.physics.kinematics implements, so every
+  body frame here coincides with a frame of ttjax.physics.kinematics.link_frames (tests/physics/test_scene.py checks this):
     wam_base   the mount at the origin, rotated by pi about x (rotation diag(1, -1, -1)): the arm hangs.
     wam_linkI  the frame after joint I: pos = the chain's translation t_I (WAMParams zsfe ... zwfe, m),
                orientation = the chain's fixed quarter turn (zaxis = joint I's axis in the parent frame),

@@ -19,7 +19,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
-from ttjax.filter import FilterConfig
+from ttjax.estimation.ekf import FilterConfig
 from ttjax.params import Params
 
 __all__ = [
@@ -71,11 +71,11 @@ class SimConfig:
     """Static configuration of the closed loop (hashable; changing it recompiles).
 
     Attributes:
-      player: "vhp" | "focused" | "defensive" (``ttjax.planner``), a built-in of ``ttjax.sim.players``
+      player: "vhp" | "focused" | "defensive" (``ttjax.planning.planner``), a built-in of ``ttjax.sim.players``
         ("plane": a simple virtual-hitting-plane player from ttjax's IK and targets; "hold": never moves),
         or a hashable callable with the ``ttjax.sim.players.PlayerFn`` signature.
       estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics);
-        "ekf": ``ttjax.filter``'s EKF ([K18] App. B) on the camera frames — started by the robust fit of the
+        "ekf": ``ttjax.estimation.ekf``'s EKF ([K18] App. B) on the camera frames — started by the robust fit of the
         first ``n_obs_start`` frames, then predict/gate/update per frame with the *model* physics, the
         estimate flown forward to the present between frames and over the camera latency.
       ekf_obs_noise: the EKF's observation σ, m (None: each trial's camera noise, at least 1 mm).
@@ -84,7 +84,7 @@ class SimConfig:
       ekf_estimate_spin: fit the spin in the EKF's initial fit (prior: the trial's ``model_spin``, σ 500
         rad/s); off by default, so the filter and planner use ``model_spin``.
       kinematic: True replaces MJX stepping by perfect tracking (q from the plan); the torques reported are
-        then the inverse dynamics of the tracked motion (``ttjax.dynamics``). False steps the arm with
+        then the inverse dynamics of the tracked motion (``ttjax.physics.dynamics``). False steps the arm with
         ``mjx.step`` under the computed-torque controller.
       contacts: keep MuJoCo's arm–table contacts in the MJX model (off by default: the arm never reaches
         the table in these strikes, and collision detection dominates MJX's cost).

@@ -23,16 +23,16 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    invalid without solver work, so a planning call costs the slowest ball that wants one.
 2. the arm: computed-torque control τ = M(q)(q̈_d + K_p e + K_d ė) + bias (``mjx.inverse``) clipped at the
    WAM's torque limits, then ``mjx.step``; or perfect tracking (``kinematic``).
-3. the ball: ``ttjax.contact.ball_tick``, RK4 of (9) with table, net and floor events inside the tick (the
-   event machinery of ``ttjax.ball.predict``), then the racket contact (14–16) if the ball reaches the
+3. the ball: ``ttjax.physics.contact.ball_tick``, RK4 of (9) with table, net and floor events inside the tick (the
+   event machinery of ``ttjax.physics.ball.predict``), then the racket contact (14–16) if the ball reaches the
    racket face during the tick: the contact set (42) is tested at the crossing time of the ball's signed
    distance to the racket plane, interpolated between ticks, so fast balls cannot tunnel through the
-   racket. ``ttjax.verify`` executes plans with the same function, so both meet the same ball.
-4. the cameras and the estimator: the "true" estimator, or the EKF of ``ttjax.filter`` whose frame-rate
+   racket. ``ttjax.planning.verify`` executes plans with the same function, so both meet the same ball.
+4. the cameras and the estimator: the "true" estimator, or the EKF of ``ttjax.estimation.ekf`` whose frame-rate
    updates and initial fits run at the batch level behind scalar ``lax.cond``s (``ekf_observe``,
    ``ekf_start``), like the planner.
 
-After the last tick a return still in the air is flown on until it lands (``ttjax.contact.fly_on``), so a
+After the last tick a return still in the air is flown on until it lands (``ttjax.physics.contact.fly_on``), so a
 late, high return is judged by where it lands, not cut off by ``duration``.
 
 MuJoCo's own ball contacts stay off: its soft contacts give too little restitution at 2 ms. The MJX ball
@@ -47,9 +47,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ttjax import ball as ballmod
-from ttjax import filter as filtermod
-from ttjax.contact import (
+from ttjax.estimation import ekf as filtermod
+from ttjax.estimation.ekf import FilterState
+from ttjax.params import Params
+from ttjax.physics import ball as ballmod
+from ttjax.physics.contact import (
     Hit,
     Racket,
     ball_tick,
@@ -60,9 +62,7 @@ from ttjax.contact import (
     incoming_valid,
     racket_of,
 )
-from ttjax.filter import FilterState
-from ttjax.params import Params
-from ttjax.plan_types import Plan, PlanStatus
+from ttjax.planning.types import Plan, PlanStatus
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
 from ttjax.sim.players import accepts_init, get_player, hold_player
@@ -89,13 +89,13 @@ TRUE_RESET_GAP = 0.1
 
 class SimEnv(NamedTuple):
     """The MuJoCo side of the simulator: the MJX model and arm indices (None in kinematic mode), and the
-    arm's rigid-body parameters for the torques of kinematic tracking (``ttjax.dynamics``)."""
+    arm's rigid-body parameters for the torques of kinematic tracking (``ttjax.physics.dynamics``)."""
 
     model: Any  # mjx.Model
     arm_qpos: Any  # np.ndarray (7,)
     arm_qvel: Any
     actuators: Any
-    dynamics: Any = None  # ttjax.dynamics.ArmDynamics
+    dynamics: Any = None  # ttjax.physics.dynamics.ArmDynamics
 
 
 def make_env(cfg: SimConfig) -> SimEnv:
@@ -103,7 +103,7 @@ def make_env(cfg: SimConfig) -> SimEnv:
     the arm's inertial parameters."""
     import mujoco
 
-    from ttjax import dynamics, scene
+    from ttjax.physics import dynamics, scene
 
     if cfg.kinematic:
         return SimEnv(None, None, None, None, dynamics.arm_dynamics(scene.load_model()))
@@ -134,7 +134,7 @@ class State(NamedTuple):
 
     tick: jax.Array
     key: jax.Array
-    flight: Any  # ttjax.ball._Flight
+    flight: Any  # ttjax.physics.ball._Flight
     spin: jax.Array
     valid: jax.Array
     hit: jax.Array
@@ -338,7 +338,7 @@ def _arm_step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv):
     t = state.tick * cfg.dt
     if cfg.kinematic:
         # Perfect tracking; τ is the inverse dynamics of the desired motion at the tick's start.
-        from ttjax.dynamics import inverse_dynamics
+        from ttjax.physics.dynamics import inverse_dynamics
 
         tau = inverse_dynamics(*desired(state, t), env.dynamics)
         q1, qd1, _ = desired(state, t + cfg.dt)
@@ -455,7 +455,7 @@ def ekf_observe(state: State, cond: Conditions, cfg: SimConfig) -> State:
 
 def ekf_start(state: State, cond: Conditions, cfg: SimConfig) -> State:
     """Start the EKF of one trial once its buffer holds ``n_obs_start`` frames: the robust joint fit of
-    state and spin on them (``ttjax.filter.init_state``), flown forward to now."""
+    state and spin on them (``ttjax.estimation.ekf.init_state``), flown forward to now."""
     start = ~state.ekf_ready & (state.buf_n >= cfg.n_obs_start)
     fs, fit = filtermod.init_state(state.buf_t, state.buf_pos, None, cond.model, _filter_config(cond, cfg))
     ok = start & fit.ok

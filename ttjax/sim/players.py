@@ -2,8 +2,8 @@
 
 The simulator never depends on how a plan is made. ``get_player`` maps a name to a ``PlayerFn``:
 
-* "vhp", "focused", "defensive": ``ttjax.planner.plan`` ([M11]; [K18] §4–5), imported when first used;
-  "vhp@Y" is the VHP player of ``ttjax.players.vhp.plan_vhp`` with its plane at y = Y m (e.g. "vhp@-0.7",
+* "vhp", "focused", "defensive": ``ttjax.planning.planner.plan`` ([M11]; [K18] §4–5), imported when first used;
+  "vhp@Y" is the VHP player of ``ttjax.planning.players.vhp.plan_vhp`` with its plane at y = Y m (e.g. "vhp@-0.7",
   the planes of [K18] Table 2);
 * "plane": a compact virtual-hitting-plane player ([M11] §IV, [K18] §6.1) assembled from ttjax's own
   pieces — ``ball.predict`` to the plane y = y_VHP after the bounce, the boundary value problem (21) for
@@ -17,7 +17,7 @@ A ``PlayerFn`` takes unbatched arguments (the loop vmaps it over trials):
 ``(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan``. A player that can be
 warm-started also takes ``init``, a previous ``Plan`` (or None) whose (q_f, q̇_f, T, face, multipliers)
 start its solver, T already measured from the new plan's start ([K18]'s online corrections; see
-``ttjax.planner.plan_one``); a plan of status INVALID_BALL in ``init`` means "no previous plan" (a cold
+``ttjax.planning.planner.plan_one``); a plan of status INVALID_BALL in ``init`` means "no previous plan" (a cold
 start). ``accepts_init`` tells the loop whether to pass it: the planner players take it (the VHP ignores
 it), the built-ins do not.
 """
@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import jax.numpy as jnp
 
-from ttjax import ball as ballmod
-from ttjax import ik, targets, trajectory
 from ttjax.params import Params
-from ttjax.plan_types import Plan, PlanStatus
+from ttjax.physics import ball as ballmod
+from ttjax.planning import ik, targets, trajectory
+from ttjax.planning.types import Plan, PlanStatus
 
 __all__ = [
     "PlayerFn",
@@ -145,9 +145,9 @@ def plane_player(
 
 def _planner_player(name: str) -> PlayerFn:
     try:
-        from ttjax import planner
-    except ImportError as e:  # the planners live in ttjax.planner
-        raise ValueError(f"player: {name!r} needs ttjax.planner, which is not available ({e})") from None
+        from ttjax.planning import planner
+    except ImportError as e:  # the planners live in ttjax.planning.planner
+        raise ValueError(f"player: {name!r} needs ttjax.planning.planner, which is not available ({e})") from None
 
     def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, init=None) -> Plan:
         return planner.plan(
@@ -158,7 +158,7 @@ def _planner_player(name: str) -> PlayerFn:
 
 
 def _vhp_plane_player(y_vhp: float) -> PlayerFn:
-    from ttjax.players import vhp
+    from ttjax.planning.players import vhp
 
     def player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params) -> Plan:
         return vhp.plan_vhp(

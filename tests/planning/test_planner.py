@@ -1,0 +1,202 @@
+"""Strike planning: constraints met by solved plans, statuses of invalid balls, batching, warm starts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ttjax
+from ttjax.physics import ball, kinematics
+from ttjax.planning import targets
+from ttjax.planning.planner import PlannerConfig, compile_planner, plan
+from ttjax.planning.players import focused
+from ttjax.planning.types import PlanStatus
+from ttjax.planning.verify import Outcome, verify_plan
+
+P = ttjax.Params()
+Q_CENTRE = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
+
+
+def _after_launch(pos, vel, t=0.2):
+    pred = ball.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
+    return pred.pos[-1], pred.vel[-1]
+
+
+BALL_A = _after_launch([0.4, -4.11, -0.76], [-1.08, 4.80, 3.84])  # the left gun's mean ball
+BALL_B = _after_launch([0.0, -4.11, -0.76], [0.0, 4.5, 3.6])
+NO_BOUNCE = _after_launch([0.0, -4.11, -0.76], [0.0, 7.0, 3.84])  # flies past the table
+PAST_ROBOT = (jnp.array([0.0, 0.3, -0.4]), jnp.array([0.0, 3.0, 0.0]))
+"""A ball beyond the robot's base, flying away: within reach at once, but no strike can catch it."""
+T_LAND = jnp.array([0.6, 0.6, 0.6, 0.6, 0.6, jnp.nan])  # the last ball: a bad t_land, not a bad ball
+
+
+@pytest.fixture(scope="module")
+def focused_batch():
+    pos = jnp.stack([BALL_A[0], jnp.array([jnp.nan, -3.0, -0.5]), NO_BOUNCE[0], BALL_B[0], PAST_ROBOT[0], BALL_A[0]])
+    vel = jnp.stack([BALL_A[1], jnp.array([0.0, 4.0, 2.0]), NO_BOUNCE[1], BALL_B[1], PAST_ROBOT[1], BALL_A[1]])
+    return pos, vel, plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", t_land=T_LAND)
+
+
+def test_invalid_balls_get_their_status_and_no_nan(focused_batch):
+    _, _, pl = focused_batch
+    status = np.asarray(pl.status)
+    assert status[1] == PlanStatus.INVALID_BALL  # NaN input
+    assert status[2] == PlanStatus.INVALID_BALL  # no bounce on the robot's court
+    assert status[4] == PlanStatus.INFEASIBLE  # may be struck (legal, within reach) but not caught: as for the VHP
+    assert status[5] == PlanStatus.INVALID_INPUT  # a good ball with a bad t_land
+    assert bool(pl.ok[0]) and bool(pl.ok[3])
+    n = status.shape[0]
+    for leaf in jax.tree.leaves(pl._replace(cost=jnp.zeros(n), eq_violation=jnp.zeros(n), ineq_violation=jnp.zeros(n))):
+        assert bool(jnp.all(jnp.isfinite(leaf)))
+
+
+def test_solved_focused_plan_meets_the_racket_constraints(focused_batch):
+    pos, vel, pl = focused_batch
+    goal = targets.default_goal(P)
+    for i in (0, 3):
+        # the planner predicts an accurate integration of (9) (RK4), so check against one (RK4 at 2 ms)
+        pred = ball.predict(pos[i], vel[i], None, P, horizon=1.6, integrator="rk4")
+        T = pl.T[i]
+        k = int(jnp.round(T / 0.002))
+        b = pred.pos[k] + (T - pred.t[k]) * pred.vel[k]
+        s = kinematics.racket_state(pl.q_f[i], pl.qd_f[i])
+        touch = s.pos + P.ball.ball_radius * pl.face[i] * s.normal
+        assert float(jnp.linalg.norm(touch - b)) < 2e-3  # (31): ball touching the face (2 ms path, interpolated)
+        o = targets.outgoing_velocity(b, None, goal, 0.6, P)
+        v_des, n_des = ball.racket_inverse(pred.vel[k], None, o, P.ball)
+        assert float(jnp.linalg.norm(pl.face[i] * s.normal - n_des)) < 2e-2  # (32)
+        assert float(jnp.linalg.norm(s.vel - v_des)) < 5e-2  # (33)
+        # the equality residuals the solver saw are within its tolerance
+        assert float(pl.eq_violation[i]) < 1e-4
+
+
+def test_focused_plans_verify_as_returned_near_the_goal(focused_batch):
+    pos, vel, pl = focused_batch
+    check = verify_plan(pl, pos, vel, None, P)
+    outcome = np.asarray(check.outcome)
+    assert outcome[2] == Outcome.NOT_VALID
+    for i in (0, 3):
+        assert outcome[i] == Outcome.RETURNED
+        assert bool(check.limits_ok[i])
+        assert float(jnp.linalg.norm(check.landing[i, :2] - targets.default_goal(P)[:2])) < 0.1
+        assert float(check.offset[i]) < 0.02
+
+
+def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_batch):
+    pos, vel, pl = focused_batch
+    # "looped": each ball planned on its own (replicated to the batch shape, so the compiled planner is
+    # reused); every element must equal the corresponding element of the mixed batch.
+    for i in (0, 3):
+        n = pos.shape[0]
+        alone = plan(
+            Q_CENTRE, jnp.zeros(7), jnp.broadcast_to(pos[i], (n, 3)), jnp.broadcast_to(vel[i], (n, 3)), player="focused"
+        )
+        np.testing.assert_allclose(alone.q_f[0], pl.q_f[i], atol=1e-8)
+        np.testing.assert_allclose(alone.T[0], pl.T[i], atol=1e-10)
+        assert int(alone.status[0]) == int(pl.status[i])
+    again = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", init=pl)
+    converged = [i for i in (0, 3) if int(pl.status[i]) == PlanStatus.CONVERGED]
+    assert converged, "no cold solve converged: the warm-start comparison needs one"
+    for i in (0, 3):
+        assert bool(again.ok[i])
+        assert int(again.iterations[i]) <= int(pl.iterations[i])
+    for i in converged:  # a certified cold solve restarted at its own solution must finish sooner
+        assert int(again.iterations[i]) < int(pl.iterations[i])
+        assert float(again.cost[i]) <= float(pl.cost[i]) * (1 + 1e-3) + 1e-9  # no worse than the cold start
+    assert int(again.status[1]) == PlanStatus.INVALID_BALL
+
+
+def test_defensive_plan_lands_on_the_opponents_court():
+    pos = jnp.stack([BALL_A[0], BALL_B[0], BALL_A[0], BALL_B[0]])
+    vel = jnp.stack([BALL_A[1], BALL_B[1], BALL_A[1], BALL_B[1]])
+    pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
+    assert bool(jnp.all(pl.ok)), pl.status
+    check = verify_plan(pl, pos, vel, None, P)
+    assert bool(jnp.all(check.outcome == Outcome.RETURNED)), check.outcome
+    assert bool(jnp.all(ball.court_side(check.landing, P.table) == -1))
+
+
+def test_bad_arguments_raise_named_errors():
+    with pytest.raises(ValueError, match="player"):
+        plan(Q_CENTRE, jnp.zeros(7), BALL_A[0], BALL_A[1], player="smash")
+    with pytest.raises(ValueError, match="q0"):
+        plan(jnp.zeros(6), jnp.zeros(7), BALL_A[0], BALL_A[1])
+    with pytest.raises(ValueError, match="ball_vel"):
+        plan(Q_CENTRE, jnp.zeros(7), BALL_A[0], jnp.zeros(2))
+
+
+def test_focused_problem_equalities_are_zero_at_a_constructed_solution():
+    # Build x from the kinematics so that (31–33) hold exactly for a fake path: residual must vanish.
+    from ttjax.planning import strike
+
+    q_f = Q_CENTRE + 0.1
+    qd_f = jnp.linspace(-1.0, 1.0, 7)
+    s = kinematics.racket_state(q_f, qd_f)
+    K = 20
+    ball_at = s.pos + P.ball.ball_radius * s.normal  # the ball touching the face
+    tab = targets.HitTable(
+        jnp.asarray(0.01),
+        jnp.broadcast_to(ball_at, (K, 3)),
+        jnp.zeros((K, 3)),
+        jnp.zeros((K, 3)),
+        jnp.broadcast_to(s.vel, (K, 3)),
+        jnp.broadcast_to(s.normal, (K, 3)),
+    )
+    prob = strike.StrikeProblem(
+        Q_CENTRE,
+        jnp.zeros(7),
+        Q_CENTRE,
+        jnp.asarray(1.0),
+        tab,
+        jnp.zeros(3),
+        jnp.asarray(0.05),
+        jnp.asarray(0.15),
+        jnp.asarray(1.0),
+        jnp.ones(7),
+        P,
+    )
+    x = strike.join(q_f, qd_f, jnp.asarray(0.1))
+    np.testing.assert_allclose(focused.equalities(x, prob), 0.0, atol=1e-12)
+    assert float(jnp.max(jnp.abs(focused.equalities(x + 0.01, prob)))) > 1e-3
+
+
+@pytest.mark.slow
+def test_compile_planner_runs_without_recompiling():
+    planner = compile_planner(1, player="focused", config=PlannerConfig())
+    z3 = jnp.zeros((1, 3))
+    out = planner(
+        Q_CENTRE[None],
+        jnp.zeros((1, 7)),
+        BALL_A[0][None],
+        BALL_A[1][None],
+        z3,
+        targets.default_goal(P)[None],
+        jnp.array([0.6]),
+        P,
+        Q_CENTRE[None],
+    )
+    assert bool(out.ok[0])
+    with pytest.raises(ValueError, match=r"q0: this planner was compiled for shape \(1, 7\)"):  # other shapes
+        planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
+    with pytest.raises(ValueError, match=r"t_land: this planner was compiled for shape \(1,\)"):
+        planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(()), P, Q_CENTRE[None])
+    with pytest.raises(TypeError, match="params: expected a ttjax.Params"):
+        planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(1), {}, Q_CENTRE[None])
+
+
+def test_hitting_window_ends_do_not_depend_on_the_sampling_step():
+    # The window's ends and the guess are located between samples: a 10 ms prediction gives the same
+    # window as a 0.5 ms one of the same flight to a fraction of a millisecond (not to the 10 ms grid).
+    from ttjax.planning import strike
+
+    for pos, vel in (BALL_A, BALL_B):
+        windows = [
+            strike.hitting_window(
+                ball.predict(pos, vel, None, P, dt=dt, horizon=1.6, integrator="rk4", events="table"), Q_CENTRE, P
+            )
+            for dt in (0.01, 0.0005)
+        ]
+        coarse, fine = windows
+        assert bool(coarse.valid) and bool(fine.valid)
+        for name in ("t_lo", "t_hi", "t_guess"):
+            assert abs(float(getattr(coarse, name) - getattr(fine, name))) < 3e-4, name

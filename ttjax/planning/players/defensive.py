@@ -1,0 +1,135 @@
+"""The Defensive Player of [K18] §4.2: return the ball anywhere legal with the least effort.
+
+There are no equality constraints on the racket's velocity and normal: the outgoing ball follows from the
+racket state through the contact model (16) and its return flight, and only has to
+
+* be hit: the ball touches the racket face at T (hitting set (42));
+* cross the net above it and below the wall z_wall (net set (44–46));
+* land on the opponent's court, ``landing_margin`` inside its edges (landing set (47–49)).
+
+minimise ∫₀ᵀ q̈ᵀRq̈ dt + ∫ return + α_hit φ_hit + α_land φ_land     (55, 50)
+
+(the penalties written as least-squares residuals, ½‖r‖², so that the solver can give them Gauss–Newton
+curvature)
+
+with φ the squared distances to the hitting and landing sets (α = 10), subject to the sets as constraints
+and the joint limits (57–58; here over the return as well, so that every accepted plan can be executed).
+The return flight is ``ball.return_events`` after ``ball.racket_contact`` (events by Newton on the flight time): smooth in (q_f, q̇_f, T).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax.physics import ball as ballmod
+from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints
+
+__all__ = ["objective", "residuals", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
+
+ALPHA_HIT = 10.0
+ALPHA_LAND = 10.0
+LANDING_MARGIN = 0.2
+"""Distance kept from the court's edges and the net line, m."""
+NET_MARGIN = 0.05
+"""Clearance kept above the net's top, m."""
+TASK_SCALE = 0.2
+"""Scale of the landing and net constraints (m → solver units). The landing point moves ≈ 5 m per radian
+of racket normal, so unscaled these constraints' gradients are ≈ 5× the racket's and every change of their
+activity changes the augmented Lagrangian's curvature by ρ‖∇c‖²: the trust region collapses at each switch."""
+
+
+def _contact(x: jax.Array, p: StrikeProblem):
+    return hit_state(x, p)
+
+
+class _Return(NamedTuple):
+    """What the sets (44–49) need of the return flight."""
+
+    land: jax.Array  # landing point (x, y), m
+    net_z: jax.Array  # height of the net crossing, m
+    net_time: jax.Array  # s after the hit
+    land_time: jax.Array
+    landed: jax.Array  # 1.0 if the landing was found within the flight's horizon, else 0.0
+
+
+def _return_vector(ball_pos, vel_out, spin, params):
+    rf = ballmod.return_events(ball_pos, vel_out, spin, params)
+    return jnp.concatenate(
+        [
+            rf.landing.pos[:2],
+            jnp.stack([rf.net.pos[2], rf.net.time, rf.landing.time, rf.landing.occurred.astype(vel_out.dtype)]),
+        ]
+    )
+
+
+def _return(x: jax.Array, p: StrikeProblem) -> _Return:
+    _, normal, vel, b, bv = _contact(x, p)
+    vel_out = ballmod.racket_contact(bv, p.spin, vel, normal, p.params.ball)
+    r = _return_vector(b, vel_out, p.spin, p.params)
+    return _Return(r[:2], r[2], r[3], r[4], r[5])
+
+
+def _landing_box(p: StrikeProblem, dtype, margin: float = LANDING_MARGIN):
+    t = p.params.table
+    half = 0.5 * t.width - margin
+    lo = jnp.array([t.x_center - half, t.y_far + margin], dtype)
+    hi = jnp.array([t.x_center + half, t.y_net - margin], dtype)
+    return lo, hi
+
+
+def _hit_residual(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """Ball centre minus the point one ball radius in front of the racket centre, (3,) m."""
+    pos, normal, _, b, _ = _contact(x, p)
+    return b - (pos + p.params.ball.ball_radius * normal)
+
+
+def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The effort part of (55); the penalties α φ are ½‖``residuals``‖²."""
+    return effort(x, p)
+
+
+def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """(50)'s penalties as least-squares terms: ½‖r‖² = α_hit φ_hit + α_land φ_land, (5,).
+
+    φ_hit is the squared distance to the hitting set's centre, φ_land the squared distance of the landing
+    point to the whole court: the margin lives in the constraints only, so φ_land is zero (and smooth) where
+    the solutions lie, on the margin's boundary.
+    """
+    rf = _return(x, p)
+    lo, hi = _landing_box(p, x.dtype, margin=0.0)
+    land = rf.land
+    outside = jnp.maximum(lo - land, 0.0) + jnp.maximum(land - hi, 0.0)  # one side at most is non-zero
+    return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(x, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
+
+
+def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The hitting condition (42) at its centre: 3 residuals, m."""
+    return _hit_residual(x, p)
+
+
+def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
+    rf = _return(x, p)
+    t = p.params.table
+    lo, hi = _landing_box(p, x.dtype)
+    land = rf.land
+    net_z = rf.net_z - t.z
+    r = p.params.ball.ball_radius
+    task = jnp.concatenate(
+        [
+            lo - land,
+            land - hi,
+            jnp.stack(
+                [
+                    t.net_height + r + NET_MARGIN - net_z,  # above the net (44–45)
+                    net_z - t.wall_height,  # below the wall (46)
+                    rf.net_time - rf.land_time + 0.02,  # crosses the net before it lands
+                    0.5 - rf.landed,  # lands within the horizon at all
+                ]
+            ),
+        ]
+    )
+    return jnp.concatenate([TASK_SCALE * task, limit_constraints(x, p, include_return=True)])

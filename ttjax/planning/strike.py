@@ -1,0 +1,375 @@
+"""What the optimising players share: the strike problem's data, its decision vector, and the initial guess.
+
+The decision vector of both [K18] players is x = (q_f, q̇_f, T): the hitting posture, the joint velocities at
+the hit and the hitting time, 2n + 1 = 15 numbers. ``StrikeProblem`` holds everything else as data (a pytree),
+so one jitted function serves every ball and ``vmap`` batches them.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ttjax.params import Params
+from ttjax.physics import ball as ballmod
+from ttjax.physics import kinematics
+from ttjax.planning import ik, targets, trajectory
+
+__all__ = [
+    "StrikeProblem",
+    "split",
+    "join",
+    "segments",
+    "limit_constraints",
+    "effort",
+    "bounds",
+    "hitting_window",
+    "initial_guess",
+    "SHOULDER",
+    "REACH",
+    "FlatInputs",
+    "flatten_inputs",
+    "check_numeric",
+    "check_batch_shapes",
+    "unflatten",
+    "flatten_like",
+]
+
+SHOULDER = np.array([0.0, 0.0, -0.346])
+"""Shoulder centre of the hanging WAM in the base frame (the first joint's offset ZSFE, pointing down)."""
+
+REACH = 1.10
+"""Largest distance from the shoulder at which the racket centre can be placed with a usable normal, m
+(the kinematic maximum is ≈ 1.155 m with the arm stretched)."""
+
+
+class StrikeProblem(NamedTuple):
+    """Data of one ball's strike problem (a pytree; batched by ``vmap``).
+
+    Attributes:
+      q0, qd0: arm state at the start of the strike (7,).
+      q_rest: rest posture of the return (7,); T_rest: return duration, s.
+      table: desired racket quantities on the predicted path (``targets.HitTable``; path (K, 3)).
+      spin: ball spin (3,), rad/s.
+      t_lo, t_hi: admissible hitting times, s (after the bounce, ball within reach).
+      face: racket face used, ±1.
+      weights: per-joint effort weights R (7,).
+      params: the setup.
+    """
+
+    q0: jax.Array
+    qd0: jax.Array
+    q_rest: jax.Array
+    T_rest: jax.Array
+    table: targets.HitTable
+    spin: jax.Array
+    t_lo: jax.Array
+    t_hi: jax.Array
+    face: jax.Array
+    weights: jax.Array
+    params: Params
+
+
+def split(x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """x = (q_f, q̇_f, T) ↦ its three parts."""
+    return x[:7], x[7:14], x[14]
+
+
+def join(q_f: jax.Array, qd_f: jax.Array, T: jax.Array) -> jax.Array:
+    return jnp.concatenate([q_f, qd_f, jnp.reshape(T, (1,))])
+
+
+def segments(x: jax.Array, p: StrikeProblem) -> tuple[trajectory.Cubic, trajectory.Cubic]:
+    """Strike (7–8) and return (36–37) cubics of the decision vector."""
+    q_f, qd_f, T = split(x)
+    return trajectory.strike_and_return(p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest)
+
+
+EFFORT_SCALE = 1e-3
+"""Scale of the acceleration cost in the objective (rad²/s³ → O(1) numbers for the solver)."""
+
+
+def effort(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """[K18] (30): ∫ q̈ᵀRq̈ over the strike and the return, scaled by ``EFFORT_SCALE``."""
+    strike, ret = segments(x, p)
+    return EFFORT_SCALE * (trajectory.cost(strike, p.weights) + trajectory.cost(ret, p.weights))
+
+
+LIMIT_MARGIN = 1e-3
+"""Kept inside every joint limit (rad for positions, a fraction of the limit for speeds and accelerations),
+ten times the solver's feasibility tolerance, so that accepted plans satisfy the limits exactly."""
+
+
+def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = True) -> jax.Array:
+    """Joint position, speed and acceleration limits over the whole strike (and return), ≤ 0 when met.
+
+    [K18] (34–35, 38–40; 57–58 for the Defensive Player). Speed and acceleration terms are divided by
+    their limits so every entry is a fraction of its limit (rad for positions); ``LIMIT_MARGIN`` is kept.
+    """
+    q_f, qd_f, T = split(x)
+    terms = trajectory.strike_limit_terms(
+        p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest, p.params.wam, include_return=include_return
+    )
+    return terms.reshape(-1) + LIMIT_MARGIN
+
+
+def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
+    """Box bounds of x: joint limits for q_f, speed limits for q̇_f, the hitting window for T."""
+    wam = p.params.wam
+    dtype = p.q0.dtype
+    lo = jnp.concatenate([jnp.asarray(wam.q_min, dtype), -jnp.asarray(wam.qd_max, dtype), jnp.reshape(p.t_lo, (1,))])
+    hi = jnp.concatenate([jnp.asarray(wam.q_max, dtype), jnp.asarray(wam.qd_max, dtype), jnp.reshape(p.t_hi, (1,))])
+    return lo, hi
+
+
+class HitState(NamedTuple):
+    """Racket and predicted ball at the hitting time T of a decision vector (each (3,))."""
+
+    racket_pos: jax.Array
+    racket_normal: jax.Array  # of the face in use (face · normal of ttjax.physics.kinematics)
+    racket_vel: jax.Array
+    ball_pos: jax.Array
+    ball_vel: jax.Array
+
+
+def hit_state(x: jax.Array, p: StrikeProblem) -> HitState:
+    """The racket (kinematics of q_f, q̇_f) and the ball (interpolated on the path) at T."""
+    q_f, qd_f, T = split(x)
+    tab = p.table
+    pos, normal, vel = kinematics.racket_hit_state(q_f, qd_f, p.params.wam)
+    normal = p.face * normal
+    b = targets.interpolate(tab.ball_pos, T, tab.dt)
+    bv = targets.interpolate(tab.ball_vel, T, tab.dt)
+    return HitState(pos, normal, vel, b, bv)
+
+
+class Window(NamedTuple):
+    """Admissible hitting times on a predicted path and whether the ball can be hit at all."""
+
+    t_lo: jax.Array
+    t_hi: jax.Array
+    t_guess: jax.Array
+    valid: jax.Array
+
+
+def _linear_root(t0, dt, f0, f1):
+    """Time in [t0, t0 + dt] where the linear interpolant of f (f0 at t0, f1 at t0 + dt) vanishes."""
+    den = f0 - f1
+    return t0 + dt * f0 / jnp.where(den != 0, den, 1.0)
+
+
+def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
+    """Hitting times after a legal bounce on the robot's court with the ball within reach.
+
+    Valid when the ball may be struck (``ball.legal_incoming``: it bounces on the robot's court, or already
+    did) and some later sample lies within
+    ``REACH`` of the shoulder above the table-top plane. The initial guess is the time the ball crosses the
+    plane y = y_racket(q0) (the current racket's y, as a virtual hitting plane), or the middle of the window.
+    The window's ends and the guess lie between samples: each condition is a margin (time after the bounce,
+    distance inside the reach, height above the table top) whose sign change is located by linear
+    interpolation between the neighbouring samples, so they do not depend on the sampling step beyond
+    O(dt²) (the planner predicts every 10 ms).
+    """
+    t = pred.t
+    dt = t[1] - t[0]
+    last = t.shape[0] - 1
+    bounce_ok = ballmod.legal_incoming(pred, params.table)
+    dist = jnp.linalg.norm(pred.pos - SHOULDER.astype(pred.pos.dtype), axis=-1)
+    margins = jnp.stack(
+        [
+            t - (ballmod.strike_after(pred) + margin),
+            REACH - dist,
+            pred.pos[..., 2] - (params.table.z + params.ball.ball_radius),  # samples after a floor contact rest
+        ],
+        axis=-1,
+    )  # (K, 3), all > 0 where the ball may be struck
+    ok = jnp.all(margins > 0, axis=-1)
+    any_ok = jnp.any(ok)
+    k_lo = jnp.argmax(ok)
+    k_hi = last - jnp.argmax(ok[::-1])
+    # entry: the latest root among the conditions that were not yet met at the sample before
+    before, at = margins[jnp.maximum(k_lo - 1, 0)], margins[k_lo]
+    entry = jnp.max(jnp.where(before <= 0, _linear_root(t[k_lo] - dt, dt, before, at), -jnp.inf))
+    t_lo = jnp.where(k_lo > 0, entry, t[k_lo])
+    # exit: the earliest root among the conditions no longer met at the sample after
+    at, after = margins[k_hi], margins[jnp.minimum(k_hi + 1, last)]
+    leave = jnp.min(jnp.where(after <= 0, _linear_root(t[k_hi], dt, at, after), jnp.inf))
+    t_hi = jnp.where(k_hi < last, leave, t[k_hi])
+    t_lo = jnp.where(any_ok, t_lo, t[1])
+    t_hi = jnp.where(any_ok, t_hi, t[-1])
+    y_racket = kinematics.racket_pose(q0, params.wam)[0][1]
+    y = pred.pos[..., 1]
+    crossing = ok & (y >= y_racket)
+    k_c = jnp.argmax(crossing)
+    y_prev = y[jnp.maximum(k_c - 1, 0)]
+    between = (k_c > 0) & (y_prev < y_racket)
+    t_cross = jnp.where(between, _linear_root(t[k_c] - dt, dt, y_prev - y_racket, y[k_c] - y_racket), t[k_c])
+    t_guess = jnp.where(jnp.any(crossing), jnp.clip(t_cross, t_lo, t_hi), 0.5 * (t_lo + t_hi))
+    return Window(t_lo, t_hi, t_guess, bounce_ok & any_ok)
+
+
+def initial_guess(
+    p_table: targets.HitTable,
+    q0: jax.Array,
+    t_guess: jax.Array,
+    params: Params,
+    comfort: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """x₀ for the optimisers: IK to the ball at t_guess with the desired normal, q̇_f = J⁺v_des (64).
+
+    Both racket faces are tried; the one with the smaller IK residual wins. Returns (x0, face, ik_error).
+    """
+    dt = p_table.dt
+    b = targets.interpolate(p_table.ball_pos, t_guess, dt)
+    n_des = targets.interpolate(p_table.racket_normal, t_guess, dt)
+    n_des = n_des / jnp.linalg.norm(n_des)
+    v_des = targets.interpolate(p_table.racket_vel, t_guess, dt)
+
+    target = b - params.ball.ball_radius * n_des  # the racket centre when the ball touches the face (31)
+
+    def attempt(face):
+        res = ik.solve_ik(target, n_des, q0, params.wam, comfort=comfort, face=face)
+        return res, res.pos_error + 0.2 * res.normal_error
+
+    # both faces in one batched solve: one loop of 2-wide steps instead of two loops (half the ops, compile)
+    res, err = jax.vmap(attempt)(jnp.array([1.0, -1.0], q0.dtype))
+    use_p = err[0] <= err[1]
+    q_f = jnp.where(use_p, res.q[0], res.q[1])
+    face = jnp.where(use_p, 1.0, -1.0).astype(q0.dtype)
+    qd_f = ik.velocity_ik(q_f, v_des, params.wam)
+    qd_max = jnp.asarray(params.wam.qd_max, q0.dtype)
+    qd_f = jnp.clip(qd_f, -0.9 * qd_max, 0.9 * qd_max)
+    return join(q_f, qd_f, t_guess), face, jnp.min(err)
+
+
+def check_numeric(name: str, value) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of an array-like argument, without reading its values (tracers pass); TypeError naming
+    the argument for None, strings and other non-numeric values, ValueError for ragged nested lists."""
+    if value is None or isinstance(value, str | bytes):
+        raise TypeError(f"{name}: expected a numeric array, got {type(value).__name__}")
+    if hasattr(value, "shape") and hasattr(value, "dtype"):
+        shape, dtype = tuple(value.shape), np.dtype(value.dtype)
+    else:
+        try:
+            a = np.asarray(value)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{name}: not an array ({e})") from None
+        shape, dtype = a.shape, a.dtype
+    if not (np.issubdtype(dtype, np.number) or np.issubdtype(dtype, np.bool_)):
+        raise TypeError(f"{name}: expected a numeric array, got dtype {dtype}")
+    return shape, dtype
+
+
+def check_batch_shapes(shapes: dict[str, tuple[int, ...]]) -> tuple[int, ...]:
+    """Broadcast the batch shapes of named arguments; ValueError naming the first that does not broadcast."""
+    batch: tuple[int, ...] = ()
+    seen = []
+    for name, shape in shapes.items():
+        try:
+            batch = tuple(np.broadcast_shapes(batch, shape))
+        except ValueError:
+            raise ValueError(
+                f"{name}: batch shape {shape} does not broadcast with {batch}, the batch shape of {', '.join(seen)}"
+            ) from None
+        seen.append(name)
+    return batch
+
+
+def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
+    shape, _ = check_numeric(name, value)
+    if len(shape) == 0 or shape[-1] != size:
+        raise ValueError(f"{name}: expected shape (..., {size}), got {shape}")
+    return jnp.asarray(value, dtype)
+
+
+class FlatInputs(NamedTuple):
+    """Planner inputs broadcast to one batch shape and flattened to (n, ...) for a vmapped planner."""
+
+    q0: jax.Array
+    qd0: jax.Array
+    ball_pos: jax.Array
+    ball_vel: jax.Array
+    spin: jax.Array
+    goal: jax.Array
+    t_land: jax.Array
+    q_rest: jax.Array
+    extra: tuple
+    batch: tuple
+
+
+def flatten_inputs(
+    q0,
+    qd0,
+    ball_pos,
+    ball_vel,
+    spin,
+    goal,
+    t_land,
+    q_rest,
+    params: Params,
+    t_land_default: float,
+    extra: tuple = (),
+    extra_names: tuple[str, ...] = (),
+) -> FlatInputs:
+    """Check shapes (errors name the argument), fill defaults, broadcast to the common batch shape, flatten.
+
+    Defaults: no spin, the centre of the opponent's court as goal, ``t_land_default``, q_rest = q0.
+    ``extra`` holds further per-ball scalars (e.g. the VHP plane), named in errors by ``extra_names``.
+    Only shapes and dtypes are checked (no values are read), so this is cheap and works on tracers.
+    """
+    if not isinstance(params, Params):
+        raise TypeError(f"params: expected a ttjax.Params (e.g. ttjax.load_params(path)), got {type(params).__name__}")
+    dtype = jnp.result_type(check_numeric("ball_pos", ball_pos)[1], float)
+    q0 = _as_vector("q0", q0, 7, dtype)
+    qd0 = _as_vector("qd0", qd0, 7, dtype)
+    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
+    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
+    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
+    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
+    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
+    if t_land is not None:
+        check_numeric("t_land", t_land)
+    t_land = jnp.asarray(t_land_default if t_land is None else t_land, dtype)
+    names = tuple(extra_names) + tuple(f"extra[{i}]" for i in range(len(extra_names), len(extra)))
+    for name, e in zip(names, extra, strict=True):
+        check_numeric(name, e)
+    extra = tuple(jnp.asarray(e, dtype) for e in extra)
+    vectors = {"q0": q0, "qd0": qd0, "ball_pos": ball_pos, "ball_vel": ball_vel, "spin": spin, "goal": goal}
+    vectors["q_rest"] = q_rest
+    shapes = {name: v.shape[:-1] for name, v in vectors.items()}
+    batch = check_batch_shapes(
+        {**shapes, "t_land": t_land.shape, **{n: e.shape for n, e in zip(names, extra, strict=True)}}
+    )
+    n = 1
+    for d in batch:
+        n *= d
+    vec = lambda a: jnp.broadcast_to(a, batch + a.shape[-1:]).reshape((n,) + a.shape[-1:])
+    sca = lambda a: jnp.broadcast_to(a, batch).reshape(n)
+    return FlatInputs(
+        vec(q0),
+        vec(qd0),
+        vec(ball_pos),
+        vec(ball_vel),
+        vec(spin),
+        vec(goal),
+        sca(t_land),
+        vec(q_rest),
+        tuple(sca(e) for e in extra),
+        tuple(batch),
+    )
+
+
+def unflatten(tree, batch: tuple):
+    """Reshape the leading axis (n,) of every leaf of a flat planner output back to ``batch``."""
+    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), tree)
+
+
+def flatten_like(tree, batch: tuple):
+    """Flatten the leading ``batch`` dimensions of every leaf (e.g. an ``init`` Plan) to one axis."""
+    n = 1
+    for d in batch:
+        n *= d
+    return jax.tree.map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), tree)

@@ -1,0 +1,142 @@
+"""The ``Plan`` pytree returned by every player, and the per-ball status codes.
+
+A plan is the cubic strike from (q₀, q̇₀) to the hitting state (q_f, q̇_f) in T, followed by the cubic
+return to the rest posture in T_rest ([K18] eqs. 7–8, 36–37). A plan may also hold q₀ for ``t_start``
+before its strike begins ([M11] §III-A's awaiting stage; the VHP player uses it), so the strike cubic then
+spans [t_start, T]. Every batched plan carries a status per ball so that one failed ball of ten thousand is
+visible without NaNs poisoning the batch.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax.planning import trajectory
+
+__all__ = ["PlanStatus", "Plan", "status_name", "status_reason"]
+
+
+class PlanStatus(enum.IntEnum):
+    """Why a plan is (not) usable. Stable integer codes: they are written to result files."""
+
+    CONVERGED = 0  # solver converged; constraints met within tolerance; dense limit check passed
+    MAX_ITERATIONS = 1  # budget spent before optimality was certified; constraints and limits are met
+    INFEASIBLE = 2  # the ball may be struck, but the player's problem has no solution within its constraints
+    INVALID_BALL = 3  # the ball itself: non-finite state, no legal bounce on the robot's court, never within reach
+    INVALID_INPUT = 4  # another input: non-finite q0, qd0, q_rest or goal, or t_land <= 0.05 s (or not finite)
+
+
+_REASONS = {
+    PlanStatus.CONVERGED: "the solver converged; constraints and joint limits are met",
+    PlanStatus.MAX_ITERATIONS: "iteration budget spent before optimality was certified; constraints and limits are met",
+    PlanStatus.INFEASIBLE: "the ball may be struck, but no strike met the constraints and joint limits",
+    PlanStatus.INVALID_BALL: (
+        "the ball cannot be struck: no legal bounce on the robot's court, never within reach, or a non-finite state"
+    ),
+    PlanStatus.INVALID_INPUT: "an input other than the ball is not finite, or t_land is not above 0.05 s",
+}
+
+
+def status_name(code: int) -> str:
+    """Lower-case name of a ``PlanStatus`` code (e.g. for tables)."""
+    return PlanStatus(int(code)).name.lower()
+
+
+def status_reason(code: int) -> str:
+    """One-line explanation of a ``PlanStatus`` code (the same for every player)."""
+    return _REASONS[PlanStatus(int(code))]
+
+
+class Plan(NamedTuple):
+    """A strike plan for one ball, or a batch of them (leading dimensions ``...``).
+
+    Attributes:
+      q0, qd0: joint state at the start of the strike (..., 7), rad and rad/s.
+      q_f, qd_f: hitting state (..., 7).
+      T: hitting time measured from the start of the strike (...), s.
+      q_rest: posture the return goes to (..., 7); T_rest: duration of the return (...), s.
+      face: +1 if the racket hits with the normal of ``ttjax.physics.kinematics``, −1 with the other face (...).
+      status: ``PlanStatus`` code (...), int32.
+      cost: objective value at the solution (...).
+      eq_violation, ineq_violation: max |c_eq| and max(0, c_in) at the solution (...).
+      iterations: solver iterations used (...), int32.
+      multipliers: Lagrange multiplier state of the solver, for warm starts (pytree).
+      t_start: hold before the strike (...), s, or None (the strike starts at once; FP and DP plans).
+
+    The movement is: hold (q₀, 0, 0) on [0, t_start), the strike cubic from (q₀, q̇₀) to (q_f, q̇_f) over
+    [t_start, T] ([K18] 7–8), the return over [T, T + T_rest] (36–37), then rest. A hold requires q̇₀ = 0.
+
+    Why a hold and not [M11]'s four quintic stages (7–9): [M11] waits (awaiting stage) and then swings in a
+    short preparation and an ≈ 80 ms hitting stage. Executing the whole time to the hit (≈ 1 s for a gun
+    ball) as one cubic to a fast hitting state needs a long backswing that crosses the joint limits; a hold
+    followed by a shorter cubic is [M11]'s awaiting stage followed by its preparation and hitting stages
+    merged into one cubic. It keeps what the rest of ttjax relies on — one cubic per strike with closed-form
+    extrema (38–40) and cost (29), the same return, T still measured from the plan's start — and is one
+    scalar field, so plans of every player stay fixed-shape pytrees under vmap/jit. With t_start None or 0
+    ``evaluate`` gives the plain strike and return bit for bit. ``players.vhp.four_stage`` still builds the
+    quintic chain of [M11] for comparison; it is not executed.
+    """
+
+    q0: jax.Array
+    qd0: jax.Array
+    q_f: jax.Array
+    qd_f: jax.Array
+    T: jax.Array
+    q_rest: jax.Array
+    T_rest: jax.Array
+    face: jax.Array
+    status: jax.Array
+    cost: jax.Array
+    eq_violation: jax.Array
+    ineq_violation: jax.Array
+    iterations: jax.Array
+    multipliers: object = None
+    t_start: jax.Array | None = None
+
+    @property
+    def ok(self) -> jax.Array:
+        """Whether the plan may be executed: constraints and limits met (CONVERGED, or MAX_ITERATIONS, whose
+        constraints are met but whose optimality was not certified within the budget)."""
+        return (self.status == PlanStatus.CONVERGED) | (self.status == PlanStatus.MAX_ITERATIONS)
+
+    def with_start(self) -> Plan:
+        """This plan with an explicit ``t_start`` (zeros where it was None), e.g. to store plans of a player
+        that holds and of one that does not in one pytree structure; evaluates identically."""
+        if self.t_start is not None:
+            return self
+        return self._replace(t_start=jnp.zeros_like(self.T))
+
+    def piece_start(self, t: jax.Array) -> jax.Array:
+        """Start (s since the plan began) of the piece of ``evaluate`` that time t lies in: 0 (the hold, or the
+        strike where there is none), t_start (the strike), T (the return) or T + T_rest (the rest).
+
+        Between consecutive starts the joint path is one cubic; at each start q and q̇ are continuous and q̈
+        jumps (e.g. at the hit T, from the strike's to the return's). Broadcasts like ``evaluate``, without
+        the joint axis.
+        """
+        t = jnp.asarray(t)
+        start = jnp.zeros(jnp.broadcast_shapes(t.shape, jnp.shape(self.T)), jnp.result_type(t, self.T))
+        if self.t_start is not None:
+            start = jnp.where(t >= self.t_start, self.t_start, start)
+        start = jnp.where(t > self.T, self.T, start)
+        return jnp.where(t > self.T + self.T_rest, self.T + self.T_rest, start)
+
+    def segments(self) -> tuple[trajectory.Cubic, trajectory.Cubic]:
+        """The strike cubic (its own time from t_start, duration T − t_start) and the return cubic."""
+        T = self.T if self.t_start is None else self.T - self.t_start
+        return trajectory.strike_and_return(self.q0, self.qd0, self.q_f, self.qd_f, T, self.q_rest, self.T_rest)
+
+    def evaluate(self, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Joint position, velocity and acceleration at times t (s since the plan began): hold, strike, return.
+
+        For a batched plan, t broadcasts against the batch shape (e.g. t of shape (K, 1) for K samples of a
+        batch of shape (B,) gives (K, B, 7)).
+        """
+        strike, ret = self.segments()
+        if self.t_start is None:
+            return trajectory.evaluate_strike_and_return(strike, ret, jnp.asarray(t))
+        return trajectory.evaluate_held_strike_and_return(strike, ret, self.t_start, jnp.asarray(t))
