@@ -696,6 +696,6 @@ def test_trials_are_a_jax_pytree(example):
 
 
 def test_import_does_not_load_jax():
-    code = "import sys, ttjax.data.trials as io; trialsmod.load_trials(trialsmod.example_trials_path()); print('jax' in sys.modules)"
+    code = "import sys, ttjax.data.trials as trials; trials.load_trials(trials.example_trials_path()); print('jax' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
