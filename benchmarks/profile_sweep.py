@@ -34,7 +34,7 @@ def main() -> None:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from ttjax.experiments.sweep import chunk_inputs, load_sweep, plan_chunks
+    from ttjax.experiments import chunk_inputs, load_sweep, plan_chunks
     from ttjax.sim.config import SimConfig
     from ttjax.sim.loop import make_env, make_simulator
     from ttjax.sim.outcome import Outcome

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from ttjax.experiments.sweep import (
+from ttjax.experiments import (
     SweepError,
     chunk_inputs,
     condition_labels,
@@ -176,7 +176,7 @@ def test_opposite_posture_and_vhp_planes_and_rates():
     rate is a per-trial condition, not a separate compiled program."""
     import numpy as np
 
-    from ttjax.experiments.sweep import _conditions_for
+    from ttjax.experiments.chunks import conditions_for
     from ttjax.sim import INIT_POSTURES
 
     data = {
@@ -186,7 +186,7 @@ def test_opposite_posture_and_vhp_planes_and_rates():
     cfg = parse_sweep(data)
     assert len(plan_chunks(cfg)) == 1  # 4 conditions x 2 trials in one chunk: rates do not split chunks
     for cond in cfg.conditions:
-        c = _conditions_for(cfg, cond, np.float64)
+        c = conditions_for(cfg, cond, np.float64)
         expected = INIT_POSTURES["right" if cond["gun"] == "left" else "left"]
         np.testing.assert_allclose(np.asarray(c.q_init), expected)
         assert float(c.replan_rate) == cond["replan_rate"]
@@ -281,8 +281,7 @@ def test_labels_name_varying_axes_with_defaults():
 
 
 def test_landing_plot_has_a_panel_per_condition(tiny):
-    t = read_results(tiny["out"]).to_pydict()
-    fig = landing_figure(t)
+    fig = landing_figure(read_results(tiny["out"]))
     titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
     assert titles == condition_labels(parse_sweep(TINY).conditions)
     assert (tiny["out"] / "landing_points.png").stat().st_size > 0
@@ -401,7 +400,7 @@ def test_static_groups_run_concurrently_as_one_at_a_time(tmp_path, tiny, monkeyp
     the runner, not the estimators.)"""
     import threading
 
-    from ttjax.experiments import sweep as sweepmod
+    from ttjax.experiments import runner
     from ttjax.sim import loop
 
     compiled = next(iter(tiny["cache"]["simulators"].values()))[0]
@@ -415,7 +414,7 @@ def test_static_groups_run_concurrently_as_one_at_a_time(tmp_path, tiny, monkeyp
         return simulate
 
     monkeypatch.setattr(loop, "make_simulator", make_simulator)
-    monkeypatch.setattr(sweepmod, "parallel_groups", lambda: 2)
+    monkeypatch.setattr(runner, "parallel_groups", lambda: 2)
     cfg = parse_sweep({**TINY, "axes": {**TINY["axes"], "estimator": ["true", "ekf"]}})
     assert len({tuple(ch["static"].values()) for ch in plan_chunks(cfg)}) == 2
     par = run_sweep(cfg, tmp_path / "par", progress=False, plots=False)

@@ -8,7 +8,7 @@ import tomllib
 import pytest
 from docblocks import ROOT, code_blocks, tables
 
-from ttjax.experiments.sweep import AXES, CONFIG_KEYS, parse_sweep
+from ttjax.experiments.schema import AXES, CONFIG_KEYS, parse_sweep
 from ttjax.params import Params
 from ttjax.sim.config import SimConfig
 
@@ -72,7 +72,7 @@ def test_documented_defaults_are_the_code_defaults(doc):
     for key, cell in doc["sim"].items():
         assert literal(cell) == sim_defaults[key], f"[sim] {key}"
     for key, cell in doc["axes"].items():
-        default = AXES[key][1]
+        default = AXES[key].default
         assert literal(cell) == (list(default) if isinstance(default, tuple) else default), f"[axes] {key}"
     for key, default in params_defaults().items():
         assert literal(doc["params"][key]) == (list(default) if isinstance(default, tuple) else default), key

@@ -1,4 +1,4 @@
-"""`ttjax sweep [CONFIG.toml]`: Monte Carlo evaluation of players in the closed loop (``ttjax.experiments.sweep``)."""
+"""`ttjax sweep [CONFIG.toml]`: Monte Carlo evaluation of players in the closed loop (``ttjax.experiments``)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def sweep(
 ) -> None:
     """Grid or random sweep over players, ball guns, noise, spin, model mismatch, re-planning, goal, T_land and
     seeds. Writes one Parquet file per chunk (resumable), a summary CSV/JSON and plots."""
-    from ttjax.experiments.sweep import SweepError, check_destination, load_sweep, plan_chunks, run_sweep
+    from ttjax.experiments import SweepError, check_destination, load_sweep, plan_chunks, run_sweep
 
     paths = configs or [None]
     if out is not None and len(paths) > 1:
