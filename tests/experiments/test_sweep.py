@@ -426,3 +426,102 @@ def test_static_groups_run_concurrently_as_one_at_a_time(tmp_path, tiny, monkeyp
     assert read_results(par).select(cols).equals(read_results(seq).select(cols))
     manifest = lambda out: json.loads((out / "manifest.json").read_text())["done"]
     assert manifest(par) == manifest(seq) and len(manifest(par)) == len(plan_chunks(cfg))
+
+
+def test_results_have_an_explicit_schema_with_units_and_fingerprint(tiny):
+    """Chunks are written under ``RESULT_FIELDS``: vectors as fixed-size lists of float64, SI units in the
+    field metadata, the sweep's fingerprint and the ttjax version in the file's metadata."""
+    import pyarrow as pa
+
+    import ttjax
+    from ttjax.experiments.results import RESULT_FIELDS, unit
+
+    schema = pq.read_schema(tiny["out"] / "chunk-00000.parquet")
+    assert [(f.name, f.type) for f in schema] == [(f.name, f.type) for f in RESULT_FIELDS]
+    assert schema.field("gun_pos").type == pa.list_(pa.float64(), 3) == schema.field("goal").type
+    units = {"hit_offset": "m", "hit_time": "s", "init_vel_x": "m/s", "peak_qd_1": "rad/s", "topspin": "rad/s"}
+    assert {k: unit(schema, k) for k in units} == units and unit(schema, "outcome") == ""
+    meta = schema.metadata
+    assert meta[b"ttjax.fingerprint"].decode() == parse_sweep(TINY).fingerprint
+    assert meta[b"ttjax.version"].decode() == ttjax.__version__
+    t = read_results(tiny["out"])
+    assert t.column("gun_pos").null_count == t.num_rows  # unset: the gun side's
+    assert set(t.column("outcome_name").to_pylist()) <= {"invalid", "missed", "net", "out", "returned"}
+
+
+def test_goal_column_holds_the_resolved_goal(tmp_path, tiny):
+    """An [x, y] goal is stored as [x, y, z] (z: a ball radius above the model's table top)."""
+    cfg = parse_sweep(
+        {**TINY, "sweep": {"name": "goal", "trials": 1, "chunk": 4}, "axes": {**TINY["axes"], "goal": [[0.1, -3.0]]}}
+    )
+    out = run_sweep(cfg, tmp_path, progress=False, plots=False, cache=tiny["cache"])
+    goals = read_results(out).column("goal").to_pylist()
+    assert goals == [pytest.approx([0.1, -3.0, -0.91 + 0.02])] * 4
+
+
+def test_chunk_of_an_older_ttjax_gives_a_one_line_error(tmp_path, tiny):
+    """A chunk written with JSON-string vectors (ttjax before the typed schema) is refused, naming the file,
+    saying why and how to rerun; the CLI prints it on one line."""
+    import pyarrow as pa
+
+    out = tmp_path / "out"
+    shutil.copytree(tiny["out"], out)
+    path = out / "chunk-00001.parquet"
+    t = pq.read_table(path)
+    old = {k: t.column(k).to_pylist() for k in t.column_names}
+    for k in ("gun_pos", "gun_vel", "goal"):
+        old[k] = [json.dumps(v) for v in old[k]]
+    pq.write_table(pa.table(old), path)  # inferred schema, no ttjax metadata: as written by ttjax <= 0.1.0
+    with pytest.raises(SweepError, match="chunk-00001.parquet: written by an older ttjax") as e:
+        read_results(out)
+    assert "\n" not in str(e.value) and "rerun" in str(e.value)
+    cfg_path = tmp_path / "tiny.toml"
+    cfg_path.write_text(TINY_TOML)
+    r = CliRunner().invoke(_cli(), ["sweep", str(cfg_path), "--out", str(out), "--no-plots"])
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    last = r.output.strip().splitlines()[-1]  # after the plan's line
+    assert last.startswith("ttjax sweep: ") and "written by an older ttjax" in last and "--out" in last, r.output
+
+
+_NO_BACKEND = """import sys, matplotlib
+raw = lambda: dict.__getitem__(matplotlib.rcParams, "backend")  # unresolved (get_backend() imports pyplot)
+before = raw()
+from ttjax.experiments import summarize
+summarize(sys.argv[1], plots=True)
+assert "matplotlib.pyplot" not in sys.modules, "pyplot imported"
+assert raw() == before, (before, raw())
+print("ok")
+"""
+
+
+def test_plots_set_no_global_backend(tmp_path, tiny):
+    out = tmp_path / "out"
+    shutil.copytree(tiny["out"], out)
+    for png in out.glob("*.png"):
+        png.unlink()
+    r = subprocess.run([sys.executable, "-c", _NO_BACKEND, str(out)], capture_output=True, text=True, timeout=300)
+    assert r.stdout.strip() == "ok", r.stderr
+    assert {p.name for p in out.glob("*.png")} == {"return_rates.png", "landing_points.png", "plan_calls.png"}
+
+
+def test_summary_matches_the_results(tiny):
+    """The pyarrow summary agrees with counts taken row by row from the results."""
+    import math
+
+    from ttjax.experiments.summary import SUMMARY_COLUMNS
+
+    rows = json.loads((tiny["out"] / "summary.json").read_text())
+    t = read_results(tiny["out"]).to_pylist()
+    assert [list(r) for r in rows] == [list(SUMMARY_COLUMNS)] * len(rows)
+    for r in rows:
+        mine = [x for x in t if x["condition"] == r["condition"]]
+        returned = sum(x["outcome_name"] == "returned" for x in mine)
+        assert (r["trials"], r["returned"], r["hit"]) == (len(mine), returned, sum(x["hit"] for x in mine))
+        assert r["return_rate"] == returned / len(mine)
+        assert (r["return_rate_lo"], r["return_rate_hi"]) == wilson(returned, len(mine))
+        offsets = [x["hit_offset"] for x in mine if x["hit"]]
+        assert (
+            math.isnan(r["mean_hit_offset"])
+            if not offsets
+            else r["mean_hit_offset"] == pytest.approx(sum(offsets) / len(offsets), rel=1e-12)
+        )

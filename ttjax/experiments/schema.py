@@ -47,8 +47,11 @@ __all__ = [
     "Axis",
     "AXES",
     "SIM_KEYS",
+    "SimKey",
+    "sim_keys",
     "SIM_EXCLUDED",
     "SWEEP_KEYS",
+    "SweepKey",
     "CONFIG_KEYS",
     "STATIC_AXES",
     "parse_sweep",
@@ -95,22 +98,25 @@ class SimKey(NamedTuple):
     default: Any
 
 
-def _sim_keys() -> dict[str, SimKey]:
+def sim_keys(cls: type = SimConfig) -> dict[str, SimKey]:
+    """The ``[sim]`` keys of a ``SimConfig``-like dataclass: every field not in ``SIM_EXCLUDED``, in field
+    order, with its TOML type (from the annotation; ``X | None`` is X) and default. A field of another type
+    raises TypeError: give it a reason in ``SIM_EXCLUDED`` (or a sweep key of its own)."""
     keys = {}
-    for f in dataclasses.fields(SimConfig):
+    for f in dataclasses.fields(cls):
         if f.name in SIM_EXCLUDED:
             continue
         names = [t.strip() for t in str(f.type).split("|") if t.strip() != "None"]
         if len(names) != 1 or names[0] not in _TOML_TYPES:
             raise TypeError(
-                f"SimConfig.{f.name}: type {f.type} is not a TOML scalar; list it in"
+                f"{cls.__name__}.{f.name}: type {f.type} is not a TOML scalar; list it in"
                 " ttjax.experiments.schema.SIM_EXCLUDED with the reason, or give it a sweep key"
             )
         keys[f.name] = SimKey(_TOML_TYPES[names[0]], f.default)
     return keys
 
 
-SIM_KEYS: dict[str, SimKey] = _sim_keys()
+SIM_KEYS: dict[str, SimKey] = sim_keys()
 """The ``[sim]`` keys (``SimConfig`` fields, in their order): TOML type and default."""
 
 
