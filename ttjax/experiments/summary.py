@@ -11,6 +11,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ttjax.experiments.folder import write_atomic
+from ttjax.experiments.plots import write_plots
 from ttjax.experiments.results import read_results
 
 __all__ = ["SUMMARY_COLUMNS", "wilson", "condition_summary", "pooled_rates", "summarize"]
@@ -145,7 +146,5 @@ def summarize(out: str | Path, plots: bool = True) -> list[dict]:
     write_atomic(out / "summary.csv", write_csv)
     write_atomic(out / "summary.json", lambda p: p.write_text(json.dumps(rows, indent=1) + "\n"))
     if plots:
-        from ttjax.experiments.plots import write_plots
-
         write_plots(out, t, summary, pooled_rates(summary))
     return rows
