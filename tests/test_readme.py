@@ -16,7 +16,7 @@ import tomllib
 import pytest
 from docblocks import ROOT, code_blocks, inline_code
 
-from ttjax.data.trials import load_frame
+from ttjax.data import load_frame
 from ttjax.params import load_params
 
 README = ROOT / "README.md"

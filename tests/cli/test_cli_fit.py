@@ -8,7 +8,7 @@ import scipy.io
 from typer.testing import CliRunner
 
 from ttjax.cli import _register, app
-from ttjax.data.trials import example_trials_path, load_trials
+from ttjax.data import example_trials_path, load_trials
 from ttjax.params import load_params
 
 _register()

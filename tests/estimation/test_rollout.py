@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ttjax import sim
-from ttjax.data.trials import example_trials_path, load_trials
+from ttjax.data import example_trials_path, load_trials
 from ttjax.estimation import rollout as cal
 from ttjax.estimation import sysid
 from ttjax.params import Params, load_params

@@ -31,7 +31,7 @@ TABLE_A3 = {
 
 
 def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int = 0) -> dict:
-    from ttjax.data.trials import load_trials, split
+    from ttjax.data import load_trials, split
     from ttjax.estimation import sysid
     from ttjax.estimation.ekf import predict_rest
 

@@ -30,7 +30,7 @@ _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
 _CONFIG = typer.Option(
     None,
     "--config",
-    help="Frame TOML of the recording (ttjax.data.trials.load_frame): its axes, origin, units and time_units.",
+    help="Frame TOML of the recording (ttjax.data.frames.load_frame): its axes, origin, units and time_units.",
 )
 _MAT_VARS = typer.Option(
     "time,ball", "--mat-vars", help="Names of the time and position variables in .mat files, as TIME,BALL."
@@ -74,7 +74,7 @@ def fit(
     from rich.console import Console
     from rich.table import Table
 
-    from ttjax.data.trials import DataError, load_many
+    from ttjax.data import DataError, load_many
     from ttjax.params import Params, ParamsError, load_params, save_params
 
     console = Console()
