@@ -10,7 +10,7 @@ The public API:
   ttjax.physics.ball        flight, table rebound, racket contact, prediction with differentiable events
   ttjax.physics.kinematics  WAM racket pose, normal and velocity
   ttjax.plan        strike planning (see ttjax.planning.planner)
-  ttjax.fit         parameter estimation from recorded trials (see ttjax.estimation.sysid)
+  ttjax.fit         parameter estimation from recorded trials, direct or through simulator rollouts (see ttjax.estimation.sysid)
   ttjax.simulate    batched closed-loop MJX rollouts (see ttjax.sim)
 """
 

@@ -31,6 +31,8 @@ __all__ = [
     "WAMParams",
     "Params",
     "ParamsError",
+    "Parameter",
+    "PARAMETERS",
     "params_from_dict",
     "params_to_dict",
     "load_params",
@@ -185,36 +187,80 @@ class _Range(NamedTuple):
         return f"{interval} {self.unit}".rstrip()
 
 
-_RANGES: dict[str, _Range] = {
-    "ball.drag": _Range(0.0, 10.0, "1/m"),
-    "ball.lift": _Range(0.0, 1.0, "1/rad"),
-    "ball.gravity": _Range(-100.0, 0.0, "m/s²", open_high=True, why="signed: negative, since z points up"),
-    "ball.table_friction": _Range(0.0, 5.0, ""),
-    "ball.table_restitution": _Range(0.0, 1.0, ""),
-    "ball.racket_friction": _Range(0.0, 1.0, ""),
-    "ball.racket_restitution": _Range(0.0, 1.0, ""),
-    "ball.ball_radius": _Range(0.0, 1.0, "m", open_low=True),
-    "ball.racket_radius": _Range(0.0, 1.0, "m", open_low=True),
-    "ball.ball_mass": _Range(0.0, 10.0, "kg", open_low=True),
-    "table.width": _Range(0.0, 10.0, "m", open_low=True),
-    "table.length": _Range(0.0, 10.0, "m", open_low=True),
-    "table.x_center": _Range(-10.0, 10.0, "m"),
-    "table.y_edge": _Range(-10.0, 10.0, "m"),
-    "table.z": _Range(-10.0, 10.0, "m"),
-    "table.net_height": _Range(0.0, 2.0, "m"),
-    "table.net_overhang": _Range(0.0, 2.0, "m"),
-    "table.floor_z": _Range(-10.0, 10.0, "m"),
-    "table.wall_height": _Range(0.0, 10.0, "m"),
-    **{f"wam.{k}": _Range(-2.0, 2.0, "m") for k in ("zsfe", "zhr", "yeb", "zeb", "ywr", "zwr", "zwfe")},
-    "wam.racket_offset": _Range(0.0, 2.0, "m", open_low=True),
-    "wam.q_min": _Range(-10.0, 10.0, "rad"),
-    "wam.q_max": _Range(-10.0, 10.0, "rad"),
-    "wam.qd_max": _Range(0.0, 100.0, "rad/s", open_low=True),
-    "wam.qdd_max": _Range(0.0, 1e4, "rad/s²", open_low=True),
-    "wam.torque_max": _Range(0.0, 1e3, "N·m", open_low=True),
-}
-"""The physically possible range of every field (not a plausibility check: generous bounds that only
-impossible or absurd values such as ``drag = 1e308`` or ``qd_max = 0`` leave)."""
+class Parameter(NamedTuple):
+    """Metadata of one field of ``Params``: the one table that validation, estimation and the CLI derive from.
+
+    Attributes:
+      name: dotted name, ``section.field`` (the path in ``Params``; the names of params.toml and ``ttjax fit``).
+      range: the physically possible values (validation of loaded files, ``params_from_dict``).
+      symbol: ASCII symbol of an estimable global (``C_D``, ``mu_t``), accepted as an alias by the fits; "" if none.
+      label: the symbol as printed (``μ_t``); "" if none.
+      bounds: (low, high) box of the least-squares fit for an estimable global ([K18] App. A); None: not estimable.
+      plausible: (low, high) physically plausible range of an estimate (outside it is flagged); None if none.
+      plausible_about_base: ``plausible`` is relative to the base value (``table.z``: within 0.1 m of it).
+    """
+
+    name: str
+    range: _Range
+    symbol: str = ""
+    label: str = ""
+    bounds: tuple[float, float] | None = None
+    plausible: tuple[float, float] | None = None
+    plausible_about_base: bool = False
+
+    @property
+    def unit(self) -> str:
+        """The unit of the field (of its range)."""
+        return self.range.unit
+
+
+def _table(*rows: Parameter) -> dict[str, Parameter]:
+    return {r.name: r for r in rows}
+
+
+_P = Parameter
+_INF = math.inf
+PARAMETERS: dict[str, Parameter] = _table(
+    _P("ball.drag", _Range(0.0, 10.0, "1/m"), "C_D", "C_D", (0.0, 2.0), (0.05, 0.3)),
+    _P("ball.lift", _Range(0.0, 1.0, "1/rad"), "C_L", "C_L", (0.0, 0.1), (0.0, 0.01)),
+    _P(
+        "ball.gravity",
+        _Range(-100.0, 0.0, "m/s²", open_high=True, why="signed: negative, since z points up"),
+        "g",
+        "g",
+        (-30.0, -0.5),
+        (-9.9, -9.7),
+    ),
+    _P("ball.table_friction", _Range(0.0, 5.0, ""), "mu_t", "μ_t", (0.0, 2.0), (0.0, 0.5)),
+    _P("ball.table_restitution", _Range(0.0, 1.0, ""), "eps_t", "ε_t", (0.0, 1.0), (0.6, 1.0)),
+    _P("ball.racket_friction", _Range(0.0, 1.0, ""), "kappa", "κ", (0.0, 1.0), (0.0, 0.5)),
+    _P("ball.racket_restitution", _Range(0.0, 1.0, ""), "eps_r", "ε_r", (0.0, 1.0), (0.5, 1.0)),
+    _P("ball.ball_radius", _Range(0.0, 1.0, "m", open_low=True)),
+    _P("ball.racket_radius", _Range(0.0, 1.0, "m", open_low=True)),
+    _P("ball.ball_mass", _Range(0.0, 10.0, "kg", open_low=True)),
+    _P("table.width", _Range(0.0, 10.0, "m", open_low=True)),
+    _P("table.length", _Range(0.0, 10.0, "m", open_low=True)),
+    _P("table.x_center", _Range(-10.0, 10.0, "m")),
+    _P("table.y_edge", _Range(-10.0, 10.0, "m")),
+    _P("table.z", _Range(-10.0, 10.0, "m"), "z_T", "z_T", (-_INF, _INF), (-0.1, 0.1), plausible_about_base=True),
+    _P("table.net_height", _Range(0.0, 2.0, "m")),
+    _P("table.net_overhang", _Range(0.0, 2.0, "m")),
+    _P("table.floor_z", _Range(-10.0, 10.0, "m")),
+    _P("table.wall_height", _Range(0.0, 10.0, "m")),
+    *(_P(f"wam.{k}", _Range(-2.0, 2.0, "m")) for k in ("zsfe", "zhr", "yeb", "zeb", "ywr", "zwr", "zwfe")),
+    _P("wam.racket_offset", _Range(0.0, 2.0, "m", open_low=True)),
+    _P("wam.q_min", _Range(-10.0, 10.0, "rad")),
+    _P("wam.q_max", _Range(-10.0, 10.0, "rad")),
+    _P("wam.qd_max", _Range(0.0, 100.0, "rad/s", open_low=True)),
+    _P("wam.qdd_max", _Range(0.0, 1e4, "rad/s²", open_low=True)),
+    _P("wam.torque_max", _Range(0.0, 1e3, "N·m", open_low=True)),
+)
+"""Every field of ``Params`` with its metadata (:class:`Parameter`), in field order. The physical ranges are
+not a plausibility check: generous bounds that only impossible or absurd values such as ``drag = 1e308`` or
+``qd_max = 0`` leave; the estimable globals also carry their fitting box and plausible range (C_D in 1/m, C_L
+in 1/rad, g in m/s²; see docs/estimation.md)."""
+
+_RANGES: dict[str, _Range] = {name: p.range for name, p in PARAMETERS.items()}
 
 
 def _check_scalar(name: str, value: Any, limits: _Range) -> float:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ttjax.estimation import ekf as F
-from ttjax.estimation.sysid import simulate_trials
+from ttjax.estimation.synthetic import simulate_trials
 from ttjax.params import Params
 
 CONFIG = F.FilterConfig(obs_noise=0.005)  # the noise of the data; the same config as FitConfig().init

@@ -9,13 +9,16 @@ from typer.testing import CliRunner
 
 from ttjax import sim
 from ttjax.data.trials import example_trials_path, load_trials
+from ttjax.estimation import record
 from ttjax.estimation import rollout as cal
-from ttjax.estimation import sysid
+from ttjax.estimation.parameters import NAMES, SYMBOLS
+from ttjax.estimation.problem import JOINT_PIECE
+from ttjax.estimation.track import racket_track, tick_grid
 from ttjax.params import Params, load_params
 
 HIDDEN = {"C_D": 1.2 * 0.141, "eps_t": 0.93, "mu_t": 0.15, "eps_r": 0.75, "kappa": 0.03}
 TRUTH = dataclasses.replace(
-    Params(), ball=dataclasses.replace(Params().ball, **{cal.SYMBOLS[k].split(".")[1]: v for k, v in HIDDEN.items()})
+    Params(), ball=dataclasses.replace(Params().ball, **{SYMBOLS[k].split(".")[1]: v for k, v in HIDDEN.items()})
 )
 N_TRIALS = 6
 CFG = sim.SimConfig(player="plane", duration=1.5)
@@ -28,13 +31,13 @@ def simulator():
 
 @pytest.fixture(scope="module")
 def launches():
-    return sim.trial_keys(0, N_TRIALS), cal.calibration_conditions(N_TRIALS, TRUTH, seed=0)
+    return sim.trial_keys(0, N_TRIALS), record.calibration_conditions(N_TRIALS, TRUTH, seed=0)
 
 
 def test_forward_model_is_the_simulators_ball(simulator, launches):
     """Noise-free frames at every tick (500 Hz, so the racket is known at every tick): the rollout from the
     true state reproduces the simulator's ball to round-off, strikes included; without the racket it does not."""
-    trials, truth = cal.record_trials(*launches, CFG, rate=500.0, start=0.4, after_hit=0.2, simulator=simulator)
+    trials, truth = record.record_trials(*launches, CFG, rate=500.0, start=0.4, after_hit=0.2, simulator=simulator)
     assert truth["hit"].sum() >= N_TRIALS - 1
     args = (trials, truth["pos0"], truth["vel0"], truth["spin"], TRUTH)
     mask = np.asarray(trials.mask, bool)
@@ -49,7 +52,7 @@ def test_forward_model_is_the_simulators_ball(simulator, launches):
 
 @pytest.fixture(scope="module")
 def recorded(simulator, launches):
-    return cal.record_trials(
+    return record.record_trials(
         *launches, CFG, rate=60.0, start=0.4, after_hit=0.2, noise=0.001, outliers=0.02, seed=1, simulator=simulator
     )
 
@@ -65,11 +68,11 @@ def test_racket_track_is_the_simulators_racket_at_60hz(recorded):
 
     trials, truth = recorded
     trace = truth["trace"]
-    _, _, n_ticks = cal.tick_grid(trials.t, 0.002, np.asarray(trials.lengths))
+    _, _, n_ticks = tick_grid(trials.t, 0.002, np.asarray(trials.lengths))
     true_vel = np.asarray(racket_state(trace.q, trace.qd, TRUTH.wam).vel)
 
     def worst(tr):
-        track = cal.racket_track(tr, TRUTH, 0.002, n_ticks)
+        track = racket_track(tr, TRUTH, 0.002, n_ticks)
         errs = []
         for i in range(N_TRIALS):
             m = np.flatnonzero(track.valid[i])
@@ -77,7 +80,7 @@ def test_racket_track_is_the_simulators_racket_at_60hz(recorded):
         return max(errs)
 
     assert worst(trials) < 1e-9
-    plain = dataclasses.replace(trials, extra={k: v for k, v in trials.extra.items() if k != cal.JOINT_PIECE})
+    plain = dataclasses.replace(trials, extra={k: v for k, v in trials.extra.items() if k != JOINT_PIECE})
     assert worst(plain) > 1e-3
 
 
@@ -88,11 +91,11 @@ def test_recovers_hidden_parameters_within_3_se(recorded):
     assert np.all(res.strike[truth["hit"]] >= 0)
     assert abs(res.sigma - 0.001) < 0.0003  # the robust residual σ is the camera noise
     for sym, true in HIDDEN.items():
-        j = sysid.NAMES.index(cal.SYMBOLS[sym])
+        j = NAMES.index(SYMBOLS[sym])
         est, se = res.estimate[j], res.stderr[j]
         assert res.free[j] and np.isfinite(se) and 0 < se < MAX_REL_SE[sym] * true, (sym, se)
         assert abs(est - true) < 3 * se, (sym, est, true, se)
-    assert not any(res.free[sysid.NAMES.index(n)] for n in ("ball.gravity", "ball.lift", "table.z"))
+    assert not any(res.free[NAMES.index(n)] for n in ("ball.gravity", "ball.lift", "table.z"))
     # The estimate plugs into the simulator.
     cond = sim.make_conditions(sim=res.params)
     assert float(cond.sim.ball.drag) == pytest.approx(res.estimate[0])

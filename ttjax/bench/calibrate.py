@@ -2,7 +2,7 @@
 
 Closed-loop trials are recorded from ``ttjax.sim`` (kinematic arm, "plane" player, 2 ms RK4 ticks)
 with hidden ball parameters different from the defaults of ``ttjax.params``, seen by a 60 Hz camera with
-noise and outliers (``ttjax.estimation.rollout.record_trials``). The same trials are fitted
+noise and outliers (``ttjax.estimation.record.record_trials``). The same trials are fitted
 
 * through rollouts of the simulator's own stepping (``ttjax.estimation.rollout.calibrate``), and
 * directly, through the filter's RK4 transition between the samples (``ttjax.estimation.sysid.fit``), on all samples and
@@ -32,7 +32,7 @@ HIDDEN = {"C_D": 1.2 * 0.141, "eps_t": 0.93, "mu_t": 0.15, "eps_r": 0.75, "kappa
 
 def hidden_params(values: dict[str, float] = HIDDEN, base: Params | None = None) -> Params:
     """``base`` (default ``Params()``) with the ball globals named by symbol replaced."""
-    from ttjax.estimation.rollout import SYMBOLS
+    from ttjax.estimation.parameters import SYMBOLS
 
     base = Params() if base is None else base
     fields = {SYMBOLS[k].split(".")[1]: float(v) for k, v in values.items()}
@@ -53,9 +53,11 @@ def model_errors(trials, truth, params: Params, dt: float) -> dict[str, float]:
     """RMS and max distance (m) of each forward model's positions from the simulator's noise-free ball, at the
     true initial states, spins and parameters: the rollout (simulator stepping, racket interpolated between the
     camera frames) and the direct model (RK4 over each sample interval, ``ttjax.estimation.sysid``)."""
-    from ttjax.estimation import sysid
     from ttjax.estimation.ekf import RacketSample, pad_batch
+    from ttjax.estimation.parameters import NAMES, get
+    from ttjax.estimation.problem import FitConfig, racket_arrays
     from ttjax.estimation.rollout import predict_trials
+    from ttjax.estimation.sysid import DirectModel
 
     mask = np.asarray(trials.mask, bool)
     n, length = mask.shape
@@ -63,16 +65,17 @@ def model_errors(trials, truth, params: Params, dt: float) -> dict[str, float]:
     for i, c in enumerate(truth["clean"]):
         clean[i, : len(c)] = c
     roll = predict_trials(trials, truth["pos0"], truth["vel0"], truth["spin"], params, dt=dt)
-    config = sysid.FitConfig()
-    rpos, rvel, rn, window, _ = sysid.racket_arrays(trials, params, config.strike_distance)
+    config = FitConfig()
+    rpos, rvel, rn, window, _ = racket_arrays(trials, params, config.strike_distance)
     t, pos, m2, rpos, rvel, rn, window = pad_batch(trials.t, trials.pos, trials.mask, rpos, rvel, rn, window)
     window = window.astype(bool) & (np.arange(t.shape[1]) < length)
     racket = RacketSample(jnp.asarray(rpos), jnp.asarray(rvel), jnp.asarray(rn), jnp.asarray(window))
-    theta = jnp.asarray([float(sysid._get(params, k)) for k in sysid.NAMES])
+    theta = jnp.asarray([float(get(params, k)) for k in NAMES])
     z = np.concatenate([truth["pos0"], truth["vel0"], truth["spin"]], axis=1)
     z = np.concatenate([z, np.repeat(z[:1], t.shape[0] - n, axis=0)])
     jparams = jax.tree.map(jnp.asarray, params)
-    direct = jax.jit(jax.vmap(lambda zi, ti, pi, ri: sysid._evaluate(zi, theta, ti, pi, ri, jparams, config)[0] + pi))(
+    model = DirectModel.from_config(config)
+    direct = jax.jit(jax.vmap(lambda zi, ti, pi, ri: model(zi, theta, pi, (ti, ri), jparams)[0] + pi))(
         jnp.asarray(z), jnp.asarray(t), jnp.asarray(pos), racket
     )
     direct = np.asarray(direct)[:n, :length]
@@ -93,17 +96,18 @@ def run(
     dt: float = 0.002,
 ) -> dict:
     from ttjax import sim
+    from ttjax.estimation import record, sysid
     from ttjax.estimation import rollout as cal
-    from ttjax.estimation import sysid
+    from ttjax.estimation.parameters import NAMES, SYMBOLS, get
 
     truth_params = hidden_params()
-    names = tuple(cal.SYMBOLS[s] for s in HIDDEN)
-    idx = [sysid.NAMES.index(n) for n in names]
+    names = tuple(SYMBOLS[s] for s in HIDDEN)
+    idx = [NAMES.index(n) for n in names]
     true = np.array([HIDDEN[s] for s in HIDDEN])
     cfg = sim.SimConfig(player="plane", duration=1.8, dt=dt)
-    conds = cal.calibration_conditions(n_trials, truth_params, seed=seed)
+    conds = record.calibration_conditions(n_trials, truth_params, seed=seed)
     start = time.perf_counter()
-    trials, truth = cal.record_trials(
+    trials, truth = record.record_trials(
         sim.trial_keys(seed, n_trials), conds, cfg, start=0.3, noise=noise, outliers=outliers, seed=seed + 1
     )
     t_record = time.perf_counter() - start
@@ -117,7 +121,7 @@ def run(
     roll, t_roll = timed(lambda: cal.calibrate(trials, estimate=names, dt=dt))
     direct, t_direct_first = timed(lambda: sysid.fit(trials, estimate=names))
     direct, t_direct = timed(lambda: sysid.fit(trials, estimate=names))
-    incoming_names = tuple(cal.SYMBOLS[s] for s in ("C_D", "eps_t", "mu_t"))
+    incoming_names = tuple(SYMBOLS[s] for s in ("C_D", "eps_t", "mu_t"))
     incoming, _ = timed(lambda: sysid.fit(_before_strike(trials, direct.strike), estimate=incoming_names))
     errors = model_errors(trials, truth, truth_params, dt)
 
@@ -137,7 +141,7 @@ def run(
 
     incoming_summary = {}
     for n in incoming_names:
-        j, tv = sysid.NAMES.index(n), float(sysid._get(truth_params, n))
+        j, tv = NAMES.index(n), float(get(truth_params, n))
         e = float(incoming.estimate[j])
         incoming_summary[n] = {"estimate": e, "stderr": float(incoming.stderr[j]), "rel_error": (e - tv) / tv}
     record = {

@@ -1,6 +1,6 @@
 """`ttjax bench fit`: parameter estimation speed and accuracy ([K18] App. A, Table A.3, Fig. 10).
 
-* synthetic: 100 trials from ``ttjax.estimation.sysid.simulate_trials`` (5 mm noise, 3 % outliers, 60 Hz) with known
+* synthetic: 100 trials from ``ttjax.estimation.synthetic.simulate_trials`` (5 mm noise, 3 % outliers, 60 Hz) with known
   parameters; time of a full fit (all parameters) after compilation, and the recovery errors;
 * real data (``../shared/data`` where present): estimates next to [K18] Table A.3 (g fixed; once more with g
   freed, to show the flags), and the prediction error of held-out trials (filter on the first 12
@@ -34,9 +34,12 @@ def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int =
     from ttjax.data.trials import load_trials, split
     from ttjax.estimation import sysid
     from ttjax.estimation.ekf import predict_rest
+    from ttjax.estimation.parameters import get
+    from ttjax.estimation.problem import FitConfig
+    from ttjax.estimation.synthetic import simulate_trials
 
     truth = dataclasses.replace(Params(), table=dataclasses.replace(Params().table, z=-0.94))
-    trials, _ = sysid.simulate_trials(n_trials, truth, seed=seed, racket=True, duration=(0.75, 0.85))
+    trials, _ = simulate_trials(n_trials, truth, seed=seed, racket=True, duration=(0.75, 0.85))
     start = time.perf_counter()
     sysid.fit(trials, model="all")
     first = time.perf_counter() - start
@@ -45,7 +48,7 @@ def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int =
     elapsed = time.perf_counter() - start
     rows, synthetic = [], {}
     for i, name in enumerate(res.names):
-        true = float(sysid._get(truth, name))
+        true = float(get(truth, name))
         err = float(res.estimate[i] - true)
         synthetic[name] = {
             "true": true,
@@ -89,7 +92,7 @@ def run(*, out: Path, n_trials: int = 100, data: Path | None = None, seed: int =
         # observations; fitted = fitted params and the filter's spin prior and σ from the fit.
         train, test = split(real, 0.6, seed=seed)
         cv = sysid.fit(train, model="all")
-        cfg = sysid.FitConfig().init
+        cfg = FitConfig().init
         e_fit = predict_rest(test, cv.params, 12, cv.filter_config(cfg))
         e_par = predict_rest(test, cv.params, 12, cfg)
         e_def = predict_rest(test, Params(), 12, cfg)

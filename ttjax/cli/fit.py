@@ -13,18 +13,6 @@ import typer
 
 from ttjax.cli import app, configure_jax
 
-_SYMBOLS = {
-    "ball.drag": "C_D",
-    "ball.lift": "C_L",
-    "ball.gravity": "g",
-    "ball.table_friction": "μ_t",
-    "ball.table_restitution": "ε_t",
-    "table.z": "z_T",
-    "ball.racket_friction": "κ",
-    "ball.racket_restitution": "ε_r",
-}
-
-
 _DATA = typer.Argument(..., help="Trial files (.csv, .npz, .mat, .h5).")
 _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
 _CONFIG = typer.Option(
@@ -40,12 +28,13 @@ _ESTIMATE = typer.Option(
     None,
     "--estimate",
     help="Comma-separated dotted names to estimate instead of the model's set, or all prefixed with '+' to add"
-    " to it (e.g. +ball.gravity; g and C_L are fixed by default). Known: " + ", ".join(_SYMBOLS) + ".",
+    " to it (e.g. +ball.gravity; g and C_L are fixed by default). Names as in params.toml (ball.drag, table.z, …;"
+    " the symbols C_D, mu_t, … work too); an unknown name is an error that lists the known ones.",
 )
 _ENGINE = typer.Option(
     "direct",
     "--engine",
-    help="direct: the filter's RK4 model between the samples (ttjax.estimation.sysid.fit); rollout: batched rollouts of the"
+    help="direct: the filter's RK4 model between the samples (ttjax.estimation.sysid); rollout: batched rollouts of the"
     " simulator's 2 ms RK4 ticks with its in-step events and racket contact (ttjax.estimation.rollout), so"
     " params.toml calibrates the simulator.",
 )
@@ -101,20 +90,18 @@ def fit(
     if not dt > 0:
         _fail(console, f"--dt: must be positive, got {dt}")
 
-    from ttjax.estimation import sysid
+    from ttjax.estimation.parameters import resolve
+    from ttjax.estimation.sysid import fit as fit_trials
+    from ttjax.params import PARAMETERS
 
     names = None if estimate is None else [n for n in estimate.split(",") if n.strip()]
     try:
-        resolved = sysid._resolve(model, names)
+        resolve(model, names)
     except ValueError as e:
         _fail(console, f"--{e}")
     with console.status(f"fitting {trials.n_trials} trials (model {model!r}, {engine}; the first run compiles)"):
-        if engine == "rollout":
-            from ttjax.estimation.rollout import calibrate
-
-            result = calibrate(trials, estimate=resolved, params=base, dt=dt)
-        else:
-            result = sysid.fit(trials, model=model, params=base, estimate=names)
+        rollout = dict(dt=dt) if engine == "rollout" else {}
+        result = fit_trials(trials, engine=engine, model=model, estimate=names, params=base, **rollout)
 
     how = f"rollouts at dt = {dt * 1e3:g} ms" if engine == "rollout" else "direct"
     table = Table(
@@ -126,7 +113,7 @@ def fit(
     for i, name in enumerate(result.names):
         se = result.stderr[i]
         table.add_row(
-            f"{_SYMBOLS[name]} ({name})",
+            f"{PARAMETERS[name].label} ({name})",
             f"{result.estimate[i]:.5g}",
             f"{se:.2g}" if result.free[i] and se == se else "fixed",
             f"{result.base[i]:.5g}",
@@ -136,7 +123,7 @@ def fit(
     spin, spin_std = result.spin_prior()
     console.print(
         f"spin prior for the filter (fit.json 'spin_prior'): ω = ({', '.join(f'{v:.0f}' for v in spin)})"
-        f" ± {spin_std:.0f} rad/s; use it with ttjax.estimation.sysid.FitResult.filter_config",
+        f" ± {spin_std:.0f} rad/s; use it with ttjax.estimation.report.FitResult.filter_config",
         highlight=False,
     )
 
@@ -180,7 +167,7 @@ def _plots(trials, result, base, out: Path) -> dict:
     import numpy as np
 
     from ttjax.estimation.ekf import predict_rest
-    from ttjax.estimation.sysid import FitConfig
+    from ttjax.estimation.problem import FitConfig
 
     pos, mask, t = np.asarray(trials.pos), np.asarray(trials.mask, bool), np.asarray(trials.t)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
