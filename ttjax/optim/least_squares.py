@@ -50,7 +50,7 @@ class Status:
     """Result codes of :attr:`Solution.result`."""
 
     SUCCESSFUL = 0
-    """The last reweighting round changed the cost by less than ``Options.rtol`` (relative)."""
+    """The last iteration of the last reweighting round changed the cost by less than ``Options.rtol`` (relative)."""
     MAX_STEPS_REACHED = 1
     """All ``outer × inner`` iterations ran and the cost was still moving."""
     NONFINITE = 2
@@ -70,7 +70,8 @@ class Options:
         empty: no prior at all.
       partial: if > 0, also return the reduced Hessian with only the first ``partial`` nuisance coordinates
         eliminated (the rest held known): the variance inflation by the others.
-      rtol: relative cost change of the last round below which the status is ``SUCCESSFUL``.
+      rtol: relative cost change of the last iteration (under the last round's weights) below which the
+        status is ``SUCCESSFUL`` (needs ``inner`` ≥ 3, else ``MAX_STEPS_REACHED``).
     """
 
     loss: str = "cauchy"
@@ -288,8 +289,11 @@ def least_squares(
     hess = reduced_hessian(bl)
     hess_partial = reduced_hessian(bl, options.partial) if options.partial > 0 else jnp.zeros_like(hess)
     grad_norm = jnp.sqrt(jnp.sum(bl.a_vec**2) + jnp.sum(jnp.sum(bl.c_vec, 0) ** 2))
-    start = history[max(n_iter - options.inner - 1, 0)] if n_iter > options.inner else inf
-    moving = jnp.abs(start - cost) > options.rtol * jnp.maximum(jnp.abs(cost), 1e-300)
+    if options.inner >= 3:  # the last step of the last round (its weights fixed; the final renewal excluded)
+        prev, last = history[n_iter - 3], history[n_iter - 2]
+        moving = jnp.abs(prev - last) > options.rtol * jnp.abs(last)
+    else:
+        moving = jnp.asarray(True)
     result = jnp.where(
         ~jnp.isfinite(cost), Status.NONFINITE, jnp.where(moving, Status.MAX_STEPS_REACHED, Status.SUCCESSFUL)
     )
