@@ -17,7 +17,7 @@ One problem over all trials at once, fitted to the *raw* observations through th
 
 Identifiability: the Magnus term only sees C_L ω, so C_L and the spin magnitude are confounded in flight; by
 default C_L is *fixed* (at the base value) and ω is free per trial with a weak Gaussian prior (σ_ω = 500 rad/s)
-that removes the component of ω along ḃ that the flight cannot see. Ask for ``estimate=(..., "lift")`` to
+that removes the component of ω along ḃ that the flight cannot see. Ask for ``estimate=("+ball.lift",)`` to
 free C_L anyway; the flags then report the confounding. g is known physics (−9.80 m/s² to 0.1 %) and fixed
 by default too: with spin free per trial, the Magnus term C_L ω × ḃ of a launcher's strong topspin is nearly
 a constant vertical acceleration per trial and trades off against g (on recorded launcher data a free g
