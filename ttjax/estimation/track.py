@@ -133,7 +133,7 @@ def racket_track(trials, params: Params, dt: float, n_ticks: int, source: str = 
     Hermite splines, then ``ttjax.physics.kinematics.racket_state``: exact where the joint path is one cubic over a
     sample interval (the strike and the return of ``ttjax.planning.trajectory``). An interval holding a join of two
     pieces (q̈ jumps there, e.g. the strike's end at the hit, where the racket meets the ball) is not one
-    cubic; where the trials carry ``t_piece`` (:data:`JOINT_PIECE`, as :func:`record_trials` writes) the
+    cubic; where the trials carry ``t_piece`` (``ttjax.estimation.problem.JOINT_PIECE``, as ``ttjax.estimation.record.record_trials`` writes) the
     interval follows the previous interval's cubic up to the join and the next one's after it, exact where
     those are single pieces. "pose": the racket centre by Hermite with its velocity, the normal by a normalised linear
     blend. "auto": joints if recorded, else the pose. Outside the recorded span the track holds its ends and
