@@ -3,7 +3,7 @@
 import pytest
 
 import ttjax
-from ttjax.data.trials import example_trials_path, load_trials
+from ttjax.data import example_trials_path, load_trials
 from ttjax.estimation import parameters
 from ttjax.params import PARAMETERS
 
