@@ -194,16 +194,17 @@ def ekf_run():
 def test_ekf_in_loop_tracks_the_ball(ekf_run):
     cfg, state, ticks = ekf_run
     frames = int(np.floor(ticks * cfg.dt * cfg.camera_rate + 1e-9))
-    assert bool(np.all(np.asarray(state.ekf_ready)))
+    est, world = state.agent.estimate, state.world
+    assert bool(np.all(np.asarray(est.ekf.ready)))
     # Every delivered frame was buffered, accepted or rejected by the gate.
-    np.testing.assert_array_equal(np.asarray(state.n_obs + state.n_rejected), frames)
-    assert int(np.sum(state.n_rejected)) > 0  # 10 % outliers of 0.3 m are gated out
-    pos_err = np.linalg.norm(np.asarray(state.est_pos - state.flight.pos), axis=-1)
-    vel_err = np.linalg.norm(np.asarray(state.est_vel - state.flight.vel), axis=-1)
+    np.testing.assert_array_equal(np.asarray(est.n_obs + est.n_rejected), frames)
+    assert int(np.sum(est.n_rejected)) > 0  # 10 % outliers of 0.3 m are gated out
+    pos_err = np.linalg.norm(np.asarray(est.pos - world.flight.pos), axis=-1)
+    vel_err = np.linalg.norm(np.asarray(est.vel - world.flight.vel), axis=-1)
     # Better than one raw frame (3-D error ≈ 1.6 σ = 1.6 cm) and a velocity within 0.3 m/s after 30 frames.
     assert np.all(pos_err < 0.012), pos_err
     assert np.all(vel_err < 0.3), vel_err
-    np.testing.assert_allclose(np.asarray(state.ekf.t), state.tick * cfg.dt, atol=cfg.dt + 1e-12)
+    np.testing.assert_allclose(np.asarray(est.ekf.state.t), world.tick * cfg.dt, atol=cfg.dt + 1e-12)
 
 
 def test_ekf_config_rejected_when_impossible():

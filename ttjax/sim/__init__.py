@@ -8,7 +8,10 @@ Public API::
     result, _ = simulate(trial_keys(seed=0, n=64), conds, cfg)  # TrialResult, one entry per trial
     Outcome(int(result.outcome[0]))
 
-See ``ttjax.sim.loop`` for the loop and [K18] §6 / [M11] for the experiments it reproduces.
+The loop (``ttjax.sim.loop``: the scan over ticks, ``State``, ``Trace``, ``TrialResult``) composes the physical
+world (``ttjax.sim.env``: arm, ball, contacts) and the robot's side (``ttjax.sim.agent``: cameras, estimator,
+player, tracking controller); ``ttjax.sim.render`` draws a recorded rollout. See [K18] §6 / [M11] for the
+experiments it reproduces.
 """
 
 from __future__ import annotations

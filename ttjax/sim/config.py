@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.params import Params
+from ttjax.planning.planner import PlannerConfig
 
 __all__ = [
     "SimConfig",
@@ -95,6 +96,8 @@ class SimConfig:
       check_rate: while no plan is accepted, how often (Hz) a player that plans once is asked.
       min_hit_time: an update is rejected if it would hit sooner than this, s.
       kp, kd: PD gains of the tracking controller, 1/s² and 1/s (natural frequency √kp).
+      planner: the ``ttjax.planning.planner.PlannerConfig`` the loop hands its planner players (static,
+        hashable; not a ``[sim]`` key of a sweep config).
     """
 
     player: str | Callable = "plane"
@@ -113,6 +116,7 @@ class SimConfig:
     ekf_process_noise: float = 0.1
     ekf_gate: float | None = 3.0
     ekf_estimate_spin: bool = False
+    planner: PlannerConfig = PlannerConfig()  # noqa: B008 (frozen, hashable)
 
     @property
     def n_ticks(self) -> int:
