@@ -86,6 +86,7 @@ BAD = [
     (["--out", "x.gif", "--posture", "sideways"], "--posture"),
     (["--out", "x.gif", "--estimator", "kalman"], "--estimator"),
     (["--out", "x.gif", "--duration", "-1"], "--duration"),
+    (["--out", "x.gif", "--camera", "top"], "--camera"),
 ]
 
 

@@ -57,6 +57,8 @@ def render(
     except ValueError as e:
         fail(f"--{str(e).replace('_', '-')}")
     rendermod.default_gl()  # before MuJoCo is imported
+    if camera not in rendermod.camera_names():
+        fail(f"--camera: unknown {camera!r} (expected one of {', '.join(rendermod.camera_names())})")
     configure_jax(True)
     import jax
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FIT", "default_gl", "gl_error", "trial_frames", "render_frames", "write_video"]
+__all__ = ["FIT", "default_gl", "gl_error", "camera_names", "trial_frames", "render_frames", "write_video"]
 
 FIT = "fit"
 """Camera name of a free camera that frames the ball's whole recorded path, seen from the side (−x) and a
@@ -44,6 +44,16 @@ def gl_error() -> str | None:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         return f"no offscreen GL context (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {first}"
     return None
+
+
+def camera_names() -> tuple[str, ...]:
+    """The cameras ``render_frames`` accepts: the scene's named cameras and ``FIT``."""
+    import mujoco
+
+    from ttjax.physics import scene
+
+    model = scene.load_model()
+    return (*(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)), FIT)
 
 
 def trial_frames(trace, trial: int = 0, every: int = 1) -> tuple[np.ndarray, np.ndarray]:
