@@ -61,8 +61,9 @@ def test_every_config_key_is_documented_and_nothing_else(doc):
 
 
 def test_every_simconfig_field_is_a_documented_key(doc):
-    # player and estimator are axes (they pick the compiled program per condition); the rest is [sim].
-    fields = {f.name for f in dataclasses.fields(SimConfig)}
+    # player and estimator are axes (they pick the compiled program per condition); the rest is [sim], but for
+    # the planner's PlannerConfig (SimConfig.planner), which a sweep config does not set.
+    fields = {f.name for f in dataclasses.fields(SimConfig)} - {"planner"}
     assert fields == set(doc["sim"]) | {"player", "estimator"}
     assert {"player", "estimator"} <= set(doc["axes"])
 
