@@ -20,7 +20,7 @@ import numpy as np
 from ttjax.optim import constrained
 from ttjax.params import WAMParams
 from ttjax.physics import kinematics
-from ttjax.planning import trajectory
+from ttjax.planning import limits, trajectory
 
 WAM = WAMParams()
 Q0 = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])  # centre posture of the MPI tests
@@ -65,7 +65,7 @@ def equalities(x, d):
 
 def inequalities(x, d):
     strike, _ = segments(x)
-    m = trajectory.limit_margins(strike, WAM)
+    m = limits.limit_margins(strike, WAM)
     return jnp.concatenate([m.q_lower, m.q_upper, m.qd / jnp.asarray(WAM.qd_max), m.qdd / jnp.asarray(WAM.qdd_max)])
 
 

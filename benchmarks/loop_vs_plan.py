@@ -20,9 +20,10 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from ttjax import sim  # noqa: E402
+from ttjax.planning.types import StrikeRequest  # noqa: E402
 from ttjax.planning.verify import verify_plan  # noqa: E402
 from ttjax.sim.outcome import Outcome  # noqa: E402
-from ttjax.sim.players import get_player  # noqa: E402
+from ttjax.sim.players import get_player, plan_trial  # noqa: E402
 
 
 def run(player: str, n: int, seed: int):
@@ -41,9 +42,8 @@ def run(player: str, n: int, seed: int):
     vel = np.asarray(trace.ball_vel)[idx, rows]
     q0 = np.asarray(conds.q_init)
     qd0 = np.zeros_like(q0)
-    plan = jax.vmap(get_player(player))(
-        q0, qd0, pos, vel, conds.model_spin, conds.goal, conds.t_land, conds.q_init, conds.model
-    )
+    request = StrikeRequest(q0, qd0, pos, vel, conds.model_spin, conds.goal, conds.t_land, conds.q_init)
+    plan = jax.vmap(lambda r, p: plan_trial(get_player(player), r, p))(request, conds.model)
     ver = verify_plan(plan, pos, vel, np.asarray(conds.spin), sim.make_conditions().sim)
     return res, plan, ver, has, t_loop
 

@@ -1,4 +1,5 @@
-"""Tests of ttjax.planning.trajectory: boundary conditions, cost, extrema, limits, gradients, batching."""
+"""Tests of ttjax.planning.trajectory, limits and quintic: boundary conditions, cost, extrema, limits, gradients,
+batching, quintic stages."""
 
 import jax
 import jax.numpy as jnp
@@ -10,6 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ttjax.params import WAMParams
+from ttjax.planning import limits as lim
+from ttjax.planning import quintic as qu
 from ttjax.planning import trajectory as tr
 
 N = 7
@@ -187,7 +190,7 @@ def dense_extremes(c: tr.Cubic):
 def test_extrema_match_dense_search(values, T):
     v = np.asarray(values).reshape(4, N) * np.array([[1.0], [4.0], [1.0], [4.0]])
     c = tr.cubic(v[0], v[1], v[2], v[3], T)
-    e = tr.extrema(c)
+    e = lim.extrema(c)
     ref = dense_extremes(c)
     scale = 1.0 + np.abs(np.stack([ref["q_min"], ref["q_max"]])).max()
     np.testing.assert_allclose(e.q_min, ref["q_min"], rtol=0, atol=1e-9 * scale)
@@ -206,13 +209,13 @@ def test_extrema_of_monotone_and_linear_cases():
     qf = q0 + T * (qd0 + qdf) / 2
     c = tr.cubic(q0, qd0, qf, qdf, T)
     np.testing.assert_allclose(c.a3, 0.0, atol=1e-14)
-    e = tr.extrema(c)
+    e = lim.extrema(c)
     t_star = -c.a1 / (2 * c.a2)
     np.testing.assert_allclose(e.q_max, tr.evaluate(c, 0.4)[0], rtol=1e-12)
     np.testing.assert_allclose(t_star, 0.4, rtol=1e-12)
     # Straight line (constant velocity): extremes at the endpoints.
     c = tr.cubic(np.zeros(N), np.ones(N), np.full(N, 0.5), np.ones(N), 0.5)
-    e = tr.extrema(c)
+    e = lim.extrema(c)
     np.testing.assert_allclose(e.q_max, 0.5, rtol=1e-12)
     np.testing.assert_allclose(e.qd_max, 1.0, rtol=1e-12)
 
@@ -220,7 +223,7 @@ def test_extrema_of_monotone_and_linear_cases():
 def _sum_extrema(x, fixed):
     q0, qd0, T = fixed
     qf, qdf = x[:N], x[N:]
-    e = tr.extrema(tr.cubic(q0, qd0, qf, qdf, T))
+    e = lim.extrema(tr.cubic(q0, qd0, qf, qdf, T))
     return sum(jnp.sum(v) for v in e)
 
 
@@ -258,7 +261,7 @@ def test_no_nan_gradients_in_degenerate_cases(case):
 def _degenerate_derivatives(x, fixed):
     def viol(x):
         c = tr.cubic(fixed[0], fixed[1], x[:N], x[N:], fixed[2])
-        return sum(jnp.sum(v) for v in tr.limit_violations(c, WAMParams()))
+        return sum(jnp.sum(v) for v in lim.limit_violations(c, WAMParams()))
 
     return (
         jax.grad(_sum_extrema)(x, fixed),
@@ -272,11 +275,11 @@ def test_extrema_gradients_match_finite_differences():
     # A generic strike whose maxima lie strictly inside the segment (no ties between candidates).
     q0, qd0, qf, qdf, T = random_state(7)
     c = tr.cubic(q0, qd0, qf, qdf, T)
-    t1, ok1, t2, ok2 = tr._interior_roots(3 * c.a3, 2 * c.a2, c.a1, c.T)
+    t1, ok1, t2, ok2 = lim._interior_roots(3 * c.a3, 2 * c.a2, c.a1, c.T)
     assert np.any(ok1 | ok2), "fixture should have interior extrema"
 
     def f(x):
-        e = tr.extrema(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]))
+        e = lim.extrema(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]))
         return jnp.concatenate(tuple(e))
 
     # Reverse mode here; the Hessian (forward over reverse) exercises the forward rule as well.
@@ -288,8 +291,8 @@ def test_limit_violations():
     q_max = np.asarray(wam.q_max)
     # Rest to rest inside the limits: no violation.
     c = tr.cubic(np.zeros(N), np.zeros(N), 0.5 * q_max, np.zeros(N), 1.0)
-    assert all(np.all(np.asarray(v) == 0.0) for v in tr.limit_violations(c, wam))
-    margins = tr.limit_margins(c, wam)
+    assert all(np.all(np.asarray(v) == 0.0) for v in lim.limit_violations(c, wam))
+    margins = lim.limit_margins(c, wam)
     assert all(np.all(np.asarray(m) < 0.0) for m in margins)
     # Overshoot: arrive at 0.9 q_max moving down, so the peak exceeds q_max before T; and a fast version.
     qf = 0.9 * q_max
@@ -297,7 +300,7 @@ def test_limit_violations():
         c = tr.cubic(np.zeros(N), np.zeros(N), qf, np.full(N, -5.0), T)
         ts = np.linspace(0.0, T, 20001)
         q, qd, qdd = (np.asarray(v) for v in tr.evaluate(c, ts))
-        v = tr.limit_violations(c, wam)
+        v = lim.limit_violations(c, wam)
         np.testing.assert_allclose(v.q_upper, np.maximum(q.max(0) - q_max, 0.0), atol=1e-8)
         np.testing.assert_allclose(v.q_lower, np.maximum(np.asarray(wam.q_min) - q.min(0), 0.0), atol=1e-8)
         np.testing.assert_allclose(v.qd, np.maximum(np.abs(qd).max(0) - np.asarray(wam.qd_max), 0.0), atol=1e-6)
@@ -312,7 +315,7 @@ def test_limit_violation_gradients_match_finite_differences():
     qf, qdf = 0.8 * np.asarray(wam.q_max), np.linspace(-6.0, 6.0, N) + 0.1
 
     def f(x):
-        return jnp.concatenate(tuple(tr.limit_violations(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]), wam)))
+        return jnp.concatenate(tuple(lim.limit_violations(tr.cubic(q0, qd0, x[:N], x[N : 2 * N], x[-1]), wam)))
 
     x = pack(qf, qdf, 0.3)
     assert float(jnp.sum(f(x))) > 0.0
@@ -325,7 +328,7 @@ def test_vmap_equals_loop():
 
     def one(q0, qd0, qf, qdf, T):
         strike, ret = tr.strike_and_return(q0, qd0, qf, qdf, T)
-        return tr.cost(strike), tr.extrema(strike), tr.limit_margins(ret, wam)
+        return tr.cost(strike), lim.extrema(strike), lim.limit_margins(ret, wam)
 
     batched = jax.jit(jax.vmap(one))(q0, qd0, qf, qdf, T)
     one_jit = jax.jit(one)
@@ -346,9 +349,9 @@ def test_quintic_boundary_conditions():
     rng = np.random.default_rng(9)
     s0, s1 = rng.normal(size=(2, 3, 4, N))
     T = rng.uniform(0.1, 1.0, 4)
-    p = tr.quintic(*s0, *s1, T)
+    p = qu.quintic(*s0, *s1, T)
     for tau, s in ((0.0, s0), (T, s1)):
-        for got, want in zip(tr.evaluate_quintic(p, tau), s, strict=True):
+        for got, want in zip(qu.evaluate_quintic(p, tau), s, strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)
 
 
@@ -367,18 +370,18 @@ def test_quintic_solves_m11_linear_system():
 
     M = np.array(rows(ti) + rows(tf))
     alpha = np.linalg.solve(M, [q0, qd0, qdd0, q1, qd1, qdd1])
-    p = tr.quintic(*(np.array([v]) for v in (q0, qd0, qdd0, q1, qd1, qdd1)), tf - ti)
+    p = qu.quintic(*(np.array([v]) for v in (q0, qd0, qdd0, q1, qd1, qdd1)), tf - ti)
     t = np.linspace(ti, tf, 7)
     absolute = np.polynomial.polynomial.polyval(t, alpha)
-    np.testing.assert_allclose(tr.evaluate_quintic(p, t - ti)[0][:, 0], absolute, rtol=1e-10)
+    np.testing.assert_allclose(qu.evaluate_quintic(p, t - ti)[0][:, 0], absolute, rtol=1e-10)
 
 
 def test_quintic_chain_is_continuous_and_clamped():
     rng = np.random.default_rng(11)
     q, qd, qdd = rng.normal(size=(3, 4, N))
     times = np.array([0.0, 0.4, 0.9, 1.2])
-    chain = tr.quintic_chain(q, qd, qdd, times)
-    evaluate_chain = jax.jit(tr.evaluate_chain)
+    chain = qu.quintic_chain(q, qd, qdd, times)
+    evaluate_chain = jax.jit(qu.evaluate_chain)
     for k, t in enumerate(times):
         for got, want in zip(evaluate_chain(chain, t), (q[k], qd[k], qdd[k]), strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
@@ -390,7 +393,7 @@ def test_quintic_chain_is_continuous_and_clamped():
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
     # Vectorised over time.
     ts = np.linspace(-0.1, 1.3, 9)
-    q_all = tr.evaluate_chain(chain, ts)[0]
+    q_all = qu.evaluate_chain(chain, ts)[0]
     assert q_all.shape == (9, N)
     np.testing.assert_allclose(q_all[4], evaluate_chain(chain, ts[4])[0], rtol=1e-14)
 
@@ -398,5 +401,5 @@ def test_quintic_chain_is_continuous_and_clamped():
 def test_quintic_chain_single_stage():
     rng = np.random.default_rng(12)
     q, qd, qdd = rng.normal(size=(3, 2, N))
-    chain = tr.quintic_chain(q, qd, qdd, np.array([0.0, 0.4]))
-    np.testing.assert_allclose(tr.evaluate_chain(chain, 0.4)[0], q[1], rtol=1e-10, atol=1e-12)
+    chain = qu.quintic_chain(q, qd, qdd, np.array([0.0, 0.4]))
+    np.testing.assert_allclose(qu.evaluate_chain(chain, 0.4)[0], q[1], rtol=1e-10, atol=1e-12)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ttjax
-from ttjax.planning import trajectory
+from ttjax.planning import limits, trajectory
 from ttjax.planning.types import Plan
 
 P = ttjax.Params()
@@ -83,14 +83,14 @@ QDF_LIMIT = QDF.at[5].set(2.6)
 
 
 def _excess(c):
-    m = trajectory.limit_margins(c, P.wam)
+    m = limits.limit_margins(c, P.wam)
     rel = lambda x, lim: x / jnp.asarray(lim)
     return max(float(jnp.max(v)) for v in (m.q_lower, m.q_upper, rel(m.qd, P.wam.qd_max), rel(m.qdd, P.wam.qdd_max)))
 
 
 def test_strike_start_holds_only_at_rest_and_prefers_the_cheapest_feasible_strike():
-    args = (QF_LIMIT, QDF_LIMIT, 1.1, P.wam, trajectory.STRIKE_DURATIONS)
-    one = jax.jit(lambda qd0: trajectory.strike_start(Q0, qd0, *args, tol=0.0))
+    args = (QF_LIMIT, QDF_LIMIT, 1.1, P.wam, limits.STRIKE_DURATIONS)
+    one = jax.jit(lambda qd0: limits.strike_start(Q0, qd0, *args, tol=0.0))
     assert _excess(trajectory.cubic(Q0, jnp.zeros(7), QF_LIMIT, QDF_LIMIT, 1.1)) > 0.05  # one cubic: dips past
     rest = one(jnp.zeros(7))
     moving = one(jnp.full(7, 1e-3))
@@ -98,7 +98,7 @@ def test_strike_start_holds_only_at_rest_and_prefers_the_cheapest_feasible_strik
     assert 0.0 < float(rest.t_start) < 1.1
     assert bool(rest.limits_ok) and _excess(rest.strike) <= 0.0
     np.testing.assert_allclose(float(rest.strike.T), 1.1 - float(rest.t_start), rtol=1e-14)
-    for d in trajectory.STRIKE_DURATIONS:  # no feasible candidate is cheaper
+    for d in limits.STRIKE_DURATIONS:  # no feasible candidate is cheaper
         c = trajectory.cubic(Q0, jnp.zeros(7), QF_LIMIT, QDF_LIMIT, d)
         if _excess(c) <= 0.0:
             assert float(trajectory.cost(c)) >= float(rest.cost) * (1 - 1e-12)

@@ -8,7 +8,7 @@ import pytest
 import ttjax
 from ttjax.physics import ball, kinematics
 from ttjax.planning import targets
-from ttjax.planning.players import vhp
+from ttjax.planning.players import vhp, vhp_stages
 from ttjax.planning.types import PlanStatus
 from ttjax.planning.verify import Outcome, verify_plan
 
@@ -119,8 +119,8 @@ def test_m11_formulas_equal_the_inverse_model_without_spin_and_friction():
 def test_four_stage_movement_passes_through_the_hit(batch):
     _, _, pl = batch
     one = jax.tree.map(lambda a: a[0], pl._replace(multipliers=None))
-    chain = jax.jit(vhp.four_stage)(one)
-    q, qd, qdd = jax.jit(vhp.evaluate_four_stage)(chain, jnp.stack([0.0, one.T, one.T + one.T_rest]))
+    chain = jax.jit(vhp_stages.four_stage)(one)
+    q, qd, qdd = jax.jit(vhp_stages.evaluate_four_stage)(chain, jnp.stack([0.0, one.T, one.T + one.T_rest]))
     np.testing.assert_allclose(q[0], one.q0, atol=1e-9)
     np.testing.assert_allclose(q[1], one.q_f, atol=1e-9)
     np.testing.assert_allclose(qd[1], one.qd_f, atol=1e-9)
@@ -151,9 +151,7 @@ def test_held_strike_stays_within_limits_where_one_cubic_does_not(centre):
     assert np.all(t_start > 0.2) and np.all(t_start < np.asarray(pl.T) - 0.15)
     single = pl._replace(t_start=jnp.zeros(4))  # the same hitting states, one cubic over the whole T
     strike, _ = single.segments()
-    excess = jnp.max(
-        jnp.stack([jnp.max(v, axis=-1) for v in ttjax.planning.trajectory.limit_violations(strike, P.wam)]), 0
-    )
+    excess = jnp.max(jnp.stack([jnp.max(v, axis=-1) for v in ttjax.planning.limits.limit_violations(strike, P.wam)]), 0)
     assert float(excess[0]) > 0.1  # the nominal ball: the one cubic swings far past a joint limit
     both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), pl._replace(multipliers=None), single)
     check = verify_plan(both, jnp.concatenate([pos, pos]), jnp.concatenate([vel, vel]), None, P)

@@ -11,9 +11,10 @@ from ttjax import sim
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
-from ttjax.planning.types import PlanStatus
+from ttjax.planning.players import hold
+from ttjax.planning.types import PlanStatus, Player, StrikeRequest
 from ttjax.sim.outcome import Outcome
-from ttjax.sim.players import accepts_init, get_player, hold_player
+from ttjax.sim.players import get_player, plan_trial
 
 DURATION = 1.0
 POSTURE = sim.INIT_POSTURES["centre"]
@@ -39,16 +40,19 @@ def _aimed_at_racket(restitution: float):
     )
 
 
-HOLD_T = 0.5  # the "hold" player's T, s
+HOLD_T = hold.HOLD_T  # the "hold" player's T, s
 
 
-def _hold_warm(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, init=None):
+def _hold_warm_plan(request, params, config, init):
     """The "hold" player, warm-started: a re-plan keeps the T of ``init`` (the current plan, which the loop
     has shifted to the new plan's start), so correctly shifted warm starts never move the planned hit."""
-    plan = hold_player(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params)
+    plan = hold.plan_one(request, params, config)
     if init is None:
         return plan
     return plan._replace(T=jnp.where(init.status == PlanStatus.INVALID_BALL, plan.T, init.T))
+
+
+HOLD_WARM = Player("hold-warm", _hold_warm_plan, warm_start=True)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +64,7 @@ def frozen_run():
         _aimed_at_racket(0.6),  # straight at the racket
         sim.make_conditions(gun="centre", gun_vel=(0.0, 7.5, 3.84), gun_vel_std=0.0),  # lands beyond the table
     ]
-    cfg = sim.SimConfig(player=_hold_warm, duration=DURATION)
+    cfg = sim.SimConfig(player=HOLD_WARM, duration=DURATION)
     result, trace = sim.make_simulator(cfg, record=True)(sim.trial_keys(3, len(conds)), sim.batch_conditions(conds))
     return conds, result, trace
 
@@ -73,9 +77,9 @@ def test_replans_are_warm_started_from_the_current_plan(frozen_run):
 
 
 def test_only_planners_take_warm_starts():
-    assert all(accepts_init(get_player(p)) for p in ("vhp", "focused", "defensive"))
-    assert not any(accepts_init(get_player(p)) for p in ("hold", "plane", "vhp@-0.6"))
-    assert accepts_init(_hold_warm)
+    assert all(get_player(p).warm_start for p in ("focused", "defensive"))
+    assert not any(get_player(p).warm_start for p in ("vhp", "hold", "plane", "vhp@-0.6"))  # VHP: closed form
+    assert get_player(HOLD_WARM).warm_start
 
 
 def test_frozen_arm_flight_equals_predict(frozen_run):
@@ -225,7 +229,6 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     Returns (loop result, first-ask plan, its verification, accepted-instant verification, first-ask time).
     """
     from ttjax.planning.verify import verify_plan
-    from ttjax.sim.players import get_player
 
     cfg = sim.SimConfig(player=player, check_rate=check_rate)
     assert cfg.kinematic and cfg.estimator == "true"
@@ -233,14 +236,15 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     res, trace = sim.make_simulator(cfg, record=True)(sim.trial_keys(seed, n), conds)
     period = int(round(1.0 / (cfg.check_rate * cfg.dt)))
     k_ask = -(-int(np.ceil(cfg.n_obs_start / cfg.camera_rate / cfg.dt - 1e-9)) // period) * period
-    player_fn = jax.vmap(get_player(player))
+    player_fn = jax.vmap(lambda request, params: plan_trial(get_player(player), request, params))
     rows = np.arange(n)
 
     def plan_and_verify(ticks):
         # trace[i] holds the ball after tick i, i.e. at time (i + 1) dt
         pos, vel = trace.ball_pos[ticks - 1, rows], trace.ball_vel[ticks - 1, rows]
         q0 = conds.q_init
-        pl = player_fn(q0, jnp.zeros_like(q0), pos, vel, conds.model_spin, conds.goal, conds.t_land, q0, conds.model)
+        request = StrikeRequest(q0, jnp.zeros_like(q0), pos, vel, conds.model_spin, conds.goal, conds.t_land, q0)
+        pl = player_fn(request, conds.model)
         return pl, verify_plan(pl, pos, vel, conds.spin, jax.tree.map(lambda a: a[0], conds.sim))
 
     plan0, ver0 = plan_and_verify(np.full(n, k_ask))

@@ -1,7 +1,7 @@
 """`ttjax bench plan`: single-ball latency, batch throughput and verified success of the players.
 
 * latency: ahead-of-time compiled planner for one ball, jit-warm, median and p90 over many random balls;
-* phases: the preparation stage (``planner.prepare``) for one ball, each phase jitted on its own (prediction,
+* phases: the preparation stage (``pipeline.prepare``) for one ball, each phase jitted on its own (prediction,
   hitting window, racket table, IK start) and the whole of it: compile seconds, jit-warm median and p90 over
   gun balls;
 * throughput: strikes per second for several batch sizes, with compile times: each planner compiled from
@@ -30,8 +30,9 @@ from ttjax.bench.common import print_table, write_record
 from ttjax.params import Params
 from ttjax.physics import ball
 from ttjax.planning import strike, targets
-from ttjax.planning.planner import PlannerConfig, compile_planner, prepare
-from ttjax.planning.types import PlanStatus
+from ttjax.planning.pipeline import prepare
+from ttjax.planning.planner import compile_planner
+from ttjax.planning.types import PlannerConfig, PlanStatus, StrikeRequest
 from ttjax.planning.verify import Outcome, verify_plan
 
 GUNS = {
@@ -128,7 +129,7 @@ def _timed_phase(fn, calls: list[tuple]) -> dict:
 
 
 def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
-    """Per-phase times of ``planner.prepare`` for one ball (unbatched), jit-warm, over ``n`` gun balls.
+    """Per-phase times of ``pipeline.prepare`` for one ball (unbatched), jit-warm, over ``n`` gun balls.
 
     Each phase is compiled on its own and fed the previous phase's outputs: the prediction (RK4 with the
     table bounce, ``config.path_dt``), the hitting window, the racket table over the window (BVP (21) and
@@ -160,7 +161,10 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     ik = lambda tab, q0, t_guess, q_rest: strike.initial_guess(tab, q0, t_guess, params, comfort=q_rest)
     calls = [(tab[0], b[0], win.t_guess, b[8]) for tab, b, win in zip(tables, balls, windows, strict=True)]
     out["ik_start"], _ = _timed_phase(ik, calls)
-    out["prepare"], _ = _timed_phase(lambda *a: prepare(*a, config=config), balls)
+    whole = lambda q0, qd0, x, v, w, goal, t_land, params, q_rest: prepare(
+        StrikeRequest(q0, qd0, x, v, w, goal, t_land, q_rest), params, config
+    )
+    out["prepare"], _ = _timed_phase(whole, balls)
     return out
 
 

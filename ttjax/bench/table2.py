@@ -32,9 +32,9 @@ from ttjax.bench.common import report
 from ttjax.params import Params
 from ttjax.physics import ball
 from ttjax.planning import targets, warmstart
-from ttjax.planning.planner import PlannerConfig, plan
+from ttjax.planning.planner import plan
 from ttjax.planning.players import vhp
-from ttjax.planning.types import Plan, PlanStatus
+from ttjax.planning.types import Plan, PlannerConfig, PlanStatus
 from ttjax.planning.verify import Outcome, verify_plan
 
 __all__ = ["MU_POS", "MU_VEL", "Q_START", "Y_PLANES", "sample_balls", "evaluate", "table2", "warmstart_effect", "run"]

@@ -160,7 +160,7 @@ def plan_command(
     configure_jax(True)
     import numpy as np
 
-    from ttjax.planning.planner import PlannerConfig
+    from ttjax.planning.types import PlannerConfig
     from ttjax.planning.verify import verify_plan
 
     config = PlannerConfig()

@@ -27,7 +27,7 @@ from ttjax.optim import constrained
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
-from ttjax.planning import trajectory
+from ttjax.planning import limits, trajectory
 from ttjax.planning.players import vhp
 from ttjax.planning.types import Plan, PlanStatus
 
@@ -151,7 +151,7 @@ def with_rest_posture(
         point, valid = path_point(pred, params, y_plane)
         q_rest, status = rest_posture(pl.q_f, jnp.where(valid, point, jnp.nan), params, config=config)
         ret = trajectory.cubic(pl.q_f, pl.qd_f, q_rest, jnp.zeros_like(q_rest), pl.T_rest)
-        ok = (status == PlanStatus.CONVERGED) & vhp.cubic_limits_ok(ret, params.wam, samples)
+        ok = (status == PlanStatus.CONVERGED) & limits.cubic_within_limits(ret, params.wam, samples)
         status = jnp.where((status == PlanStatus.CONVERGED) & ~ok, PlanStatus.INFEASIBLE, status)
         return pl._replace(q_rest=jnp.where(ok, q_rest, pl.q_rest)), status.astype(jnp.int32)
 

@@ -16,7 +16,8 @@ import numpy as np
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
-from ttjax.planning import ik, targets, trajectory
+from ttjax.planning import ik, limits, targets, trajectory
+from ttjax.planning.types import StrikeRequest
 
 __all__ = [
     "StrikeProblem",
@@ -32,6 +33,8 @@ __all__ = [
     "REACH",
     "FlatInputs",
     "flatten_inputs",
+    "sanitize",
+    "sanitize_request",
     "check_numeric",
     "check_batch_shapes",
     "unflatten",
@@ -110,7 +113,7 @@ def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = Tru
     their limits so every entry is a fraction of its limit (rad for positions); ``LIMIT_MARGIN`` is kept.
     """
     q_f, qd_f, T = split(x)
-    terms = trajectory.strike_limit_terms(
+    terms = limits.strike_limit_terms(
         p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest, p.params.wam, include_return=include_return
     )
     return terms.reshape(-1) + LIMIT_MARGIN
@@ -245,6 +248,35 @@ def initial_guess(
     return join(q_f, qd_f, t_guess), face, jnp.min(err)
 
 
+def sanitize(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(a, True) if every entry of a is finite, else (fallback, False): nothing downstream sees a NaN."""
+    finite = jnp.all(jnp.isfinite(a))
+    return jnp.where(finite, a, fallback), finite
+
+
+def sanitize_request(
+    request: StrikeRequest, params: Params, t_land_default: float
+) -> tuple[StrikeRequest, jax.Array, jax.Array]:
+    """A request with its non-finite inputs replaced by harmless values (and t_land ≤ 0.05 s by the default).
+
+    Returns (request, ball_ok, inputs_ok): ball_ok False where the ball's state or spin is not finite (status
+    INVALID_BALL), inputs_ok False where another input is bad (INVALID_INPUT); nothing downstream sees a NaN.
+    """
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
+    dtype = q0.dtype
+    ball_pos, ok_p = sanitize(ball_pos, jnp.array([0.0, -4.11, -0.76], dtype))
+    ball_vel, ok_v = sanitize(ball_vel, jnp.array([0.0, 4.0, 3.84], dtype))
+    spin, ok_s = sanitize(spin, jnp.zeros(3, dtype))
+    q_rest, ok_r = sanitize(q_rest, jnp.zeros(7, dtype))
+    q0, ok_q = sanitize(q0, q_rest)
+    qd0, ok_qd = sanitize(qd0, jnp.zeros(7, dtype))
+    goal, ok_g = sanitize(goal, targets.default_goal(params).astype(dtype))
+    t_land_ok = jnp.isfinite(t_land) & (t_land > 0.05)
+    t_land = jnp.where(t_land_ok, t_land, t_land_default)
+    request = StrikeRequest(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest)
+    return request, ok_p & ok_v & ok_s, ok_r & ok_q & ok_qd & ok_g & t_land_ok
+
+
 def check_numeric(name: str, value) -> tuple[tuple[int, ...], np.dtype]:
     """Shape and dtype of an array-like argument, without reading its values (tracers pass); TypeError naming
     the argument for None, strings and other non-numeric values, ValueError for ragged nested lists."""
@@ -286,16 +318,14 @@ def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
 
 
 class FlatInputs(NamedTuple):
-    """Planner inputs broadcast to one batch shape and flattened to (n, ...) for a vmapped planner."""
+    """Planner inputs broadcast to one batch shape and flattened to (n, ...) for a vmapped planner.
 
-    q0: jax.Array
-    qd0: jax.Array
-    ball_pos: jax.Array
-    ball_vel: jax.Array
-    spin: jax.Array
-    goal: jax.Array
-    t_land: jax.Array
-    q_rest: jax.Array
+    Attributes:
+      request: the ``StrikeRequest`` of n balls; extra: further per-ball scalars (n,); batch: the shape the
+        n balls came in (``unflatten``).
+    """
+
+    request: StrikeRequest
     extra: tuple
     batch: tuple
 
@@ -348,18 +378,10 @@ def flatten_inputs(
         n *= d
     vec = lambda a: jnp.broadcast_to(a, batch + a.shape[-1:]).reshape((n,) + a.shape[-1:])
     sca = lambda a: jnp.broadcast_to(a, batch).reshape(n)
-    return FlatInputs(
-        vec(q0),
-        vec(qd0),
-        vec(ball_pos),
-        vec(ball_vel),
-        vec(spin),
-        vec(goal),
-        sca(t_land),
-        vec(q_rest),
-        tuple(sca(e) for e in extra),
-        tuple(batch),
+    request = StrikeRequest(
+        vec(q0), vec(qd0), vec(ball_pos), vec(ball_vel), vec(spin), vec(goal), sca(t_land), vec(q_rest)
     )
+    return FlatInputs(request, tuple(sca(e) for e in extra), tuple(batch))
 
 
 def unflatten(tree, batch: tuple):

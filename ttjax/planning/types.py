@@ -1,4 +1,6 @@
-"""The ``Plan`` pytree returned by every player, and the per-ball status codes.
+"""What every player shares: the ``StrikeRequest`` it is asked, the ``Plan`` it returns with its per-ball status
+code, the static ``PlannerConfig``, and the ``Player`` interface itself (``ttjax.planning.planner`` holds the
+registry of players by name; see docs/players.md).
 
 A plan is the cubic strike from (q₀, q̇₀) to the hitting state (q_f, q̇_f) in T, followed by the cubic
 return to the rest posture in T_rest ([K18] eqs. 7–8, 36–37). A plan may also hold q₀ for ``t_start``
@@ -9,15 +11,19 @@ visible without NaNs poisoning the batch.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from ttjax.optim import constrained
+from ttjax.params import Params
 from ttjax.planning import trajectory
 
-__all__ = ["PlanStatus", "Plan", "status_name", "status_reason"]
+__all__ = ["PlanStatus", "Plan", "status_name", "status_reason", "PlannerConfig", "StrikeRequest", "Player", "PlanFn"]
 
 
 class PlanStatus(enum.IntEnum):
@@ -140,3 +146,94 @@ class Plan(NamedTuple):
         if self.t_start is None:
             return trajectory.evaluate_strike_and_return(strike, ret, jnp.asarray(t))
         return trajectory.evaluate_held_strike_and_return(strike, ret, self.t_start, jnp.asarray(t))
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static configuration of the planner (hashable: passed to ``jit`` as a static argument).
+
+    Attributes:
+      horizon: prediction horizon from the planning instant, s. The MPI ball gun's balls need ≈ 1.4 s from
+        launch to the robot, so 1.6 s covers planning from any instant after launch.
+      dt: step of the papers' 2 ms symplectic-Euler prediction ([K18] eq. 1), s (the VHP player's).
+      path_dt: prediction step of the Focused and Defensive Players, s: RK4 of (9) with the table bounce
+        (10–13) split inside the step and no other event (``ball.predict(..., integrator="rk4",
+        events="table")``), within 0.1 mm and 1e-8 s (bounce) of RK4 at 2 ms. The same 10 ms grid carries
+        the desired racket quantities, interpolated in T.
+      table_samples: samples of that grid on which the desired racket quantities (21, 16) are solved, from
+        the hitting window's start on (``targets.hit_table_window``); 64 × 10 ms covers the ball-gun windows
+        (≤ 0.6 s). A longer window is cut to the solved span.
+      t_rest: duration of the return to the rest posture, s ([K18]: 1.0).
+      t_land: default T_land of the Focused Player, s.
+      limit_samples: points per segment of the dense joint-limit check.
+      limit_tolerance: violation allowed by the dense check, as a fraction of each limit (positions: rad).
+      defensive_iterations: iteration budget of the Defensive Player, whose landing constraints through the
+        return flight need about twice the Focused Player's iterations (measured: 50–150 vs 25–50).
+      focused_hessian, defensive_hessian: the solver's curvature per player (``constrained.SolverConfig.hessian``):
+        "exact" or "structured" (exact effort Hessian, Gauss–Newton penalties, secant constraint curvature).
+        Measured on a 2-core CPU (float64, 30 gun balls): the Focused Player's structured iteration costs
+        84 µs against 245 µs exact but needs twice the iterations (median 37 vs 19), so exact is its default;
+        the Defensive Player's exact Hessian differentiates the return flight twice (≈ 5 ms an iteration
+        against ≈ 0.8 ms), so structured is its default.
+      solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget).
+        Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
+        what the ball can tell apart.
+    """
+
+    horizon: float = 1.6
+    dt: float = 0.002
+    path_dt: float = 0.01
+    table_samples: int = 64
+    t_rest: float = 1.0
+    t_land: float = 0.6
+    limit_samples: int = 100
+    limit_tolerance: float = 1e-3
+    solver: constrained.SolverConfig = dataclasses.field(
+        default_factory=lambda: constrained.SolverConfig(max_iterations=80, grad_tol=1e-4, feasibility_tol=1e-4)
+    )
+    defensive_iterations: int = 150
+    focused_hessian: str = "exact"
+    defensive_hessian: str = "structured"
+
+
+class StrikeRequest(NamedTuple):
+    """What a player is asked to strike (a pytree; batched by leading axes ``...``). Units SI.
+
+    Attributes:
+      q0, qd0: arm state at the start of the strike (..., 7), rad and rad/s.
+      ball_pos, ball_vel: ball state now (..., 3), m and m/s, in the frame of docs/frame.md.
+      spin: ball spin (..., 3), rad/s, known to the planner.
+      goal: landing goal b_goal of the Focused and VHP players (..., 3), m.
+      t_land: their flight time to the goal T_land (...), s.
+      q_rest: rest posture of the return (..., 7) (the VHP player's comfort posture too).
+    """
+
+    q0: jax.Array
+    qd0: jax.Array
+    ball_pos: jax.Array
+    ball_vel: jax.Array
+    spin: jax.Array
+    goal: jax.Array
+    t_land: jax.Array
+    q_rest: jax.Array
+
+
+PlanFn = Callable[[StrikeRequest, Params, PlannerConfig, "Plan | None"], Plan]
+"""``plan_one(request, params, config, init) -> Plan`` for one ball (unbatched, jittable; ``vmap`` it)."""
+
+
+class Player(NamedTuple):
+    """A player: how one strike is planned, by name (hashable: a ``jit`` static argument).
+
+    Attributes:
+      name: the registry's name (``ttjax.planning.planner.get_player``), e.g. "focused" or "vhp@-0.7".
+      plan_one: ``PlanFn``: plans one unbatched ``StrikeRequest`` under ``Params`` and ``PlannerConfig``;
+        ``init`` is a previous ``Plan`` (or None) whose (q_f, q̇_f, T, face, multipliers) start its solver,
+        T measured from the new plan's start ([K18]'s online corrections); a plan of status INVALID_BALL
+        (or INVALID_INPUT) in ``init`` means "no previous plan" (a cold start).
+      warm_start: whether ``plan_one`` reads ``init`` (callers pass None otherwise).
+    """
+
+    name: str
+    plan_one: PlanFn
+    warm_start: bool = False

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from ttjax.params import Params
 from ttjax.physics import contact
 from ttjax.physics.contact import Outcome, outcome_name
+from ttjax.planning.limits import within_limits
 from ttjax.planning.types import Plan
 
 __all__ = ["Outcome", "Verification", "verify_plan", "outcome_name"]
@@ -58,15 +59,7 @@ def _verify_one(plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float,
 
     wam = params.wam
     in_time = (t <= plan.T + plan.T_rest)[:, None]
-    limits_ok = jnp.all(
-        ~in_time
-        | (
-            (q >= jnp.asarray(wam.q_min) - 1e-6)
-            & (q <= jnp.asarray(wam.q_max) + 1e-6)
-            & (jnp.abs(qd) <= jnp.asarray(wam.qd_max) * (1 + 1e-6))
-            & (jnp.abs(qdd) <= jnp.asarray(wam.qdd_max) * (1 + 1e-6))
-        )
-    )
+    limits_ok = jnp.all(~in_time[:, 0] | within_limits(q, qd, qdd, wam, 1e-6))
     return Verification(
         outcome=outcome,
         hit_time=jnp.where(hit, impact.time, horizon),

@@ -18,7 +18,7 @@ Per tick (SCIENCE.md §2, §3, §5; [K18] §6):
    of the racket ([K18] §6 acceptance checks); a player that plans once is asked again only after an
    unusable plan. Accepted updates after the first are counted. A re-plan is warm-started from the current
    plan (its T shifted by the time since it was made, its face and solver multipliers kept), as [K18]'s
-   online corrections are, for players that take ``init`` (``ttjax.sim.players.accepts_init``). Trials
+   online corrections are, for players that take one (``Player.warm_start``). Trials
    that do not want a plan at a planning tick are handed a non-finite ball, which every player reports
    invalid without solver work, so a planning call costs the slowest ball that wants one.
 2. the arm: computed-torque control τ = M(q)(q̈_d + K_p e + K_d ė) + bias (``mjx.inverse``) clipped at the
@@ -62,10 +62,11 @@ from ttjax.physics.contact import (
     incoming_valid,
     racket_of,
 )
-from ttjax.planning.types import Plan, PlanStatus
+from ttjax.planning.players import hold
+from ttjax.planning.types import Plan, PlanStatus, StrikeRequest
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
-from ttjax.sim.players import accepts_init, get_player, hold_player
+from ttjax.sim.players import get_player, plan_trial
 
 __all__ = [
     "SimEnv",
@@ -287,11 +288,12 @@ def _placeholder_plan(q, pos, vel, spin, cond: Conditions, cfg: SimConfig) -> Pl
     zero7 = jnp.zeros_like(q)
     # with_start: every plan in the state carries t_start (0 for players without a hold); it evaluates bit
     # for bit as without.
-    plan = hold_player(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model).with_start()
+    request = StrikeRequest(q, zero7, pos, vel, spin, cond.goal, cond.t_land, q)
+    plan = hold.plan_one(request).with_start()
     player = get_player(cfg.player)
-    if not accepts_init(player):
+    if not player.warm_start:
         return plan
-    shapes = jax.eval_shape(player, q, zero7, pos, vel, spin, cond.goal, cond.t_land, q, cond.model)
+    shapes = jax.eval_shape(lambda r, p: plan_trial(player, r, p), request, cond.model)
     return plan._replace(multipliers=jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes.multipliers))
 
 
@@ -532,9 +534,7 @@ def _select(mask, new, old):
 
 def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
     """Ask the player for (re-)plans where wanted and accept them by the checks of [K18] §6 (batched)."""
-    player_fn = get_player(cfg.player)
-    warm = accepts_init(player_fn)
-    player = jax.vmap(player_fn)
+    player = get_player(cfg.player)
     t = states.tick * cfg.dt
     in_front = (states.est_pos[..., 1] < states.racket.pos[..., 1] - conds.sim.ball.ball_radius) & (
         states.est_vel[..., 1] > 0
@@ -550,12 +550,11 @@ def plan_step(states: State, conds: Conditions, cfg: SimConfig) -> State:
         q_d, qd_d, _ = jax.vmap(desired)(states, t)
         # A trial that does not want a plan gets a non-finite ball: invalid input, no solver iterations.
         ball_pos = jnp.where(want[:, None], states.est_pos, jnp.nan)
-        args = (q_d, qd_d, ball_pos, states.est_vel, conds.model_spin, conds.goal, conds.t_land, conds.q_init)
-        if warm:
-            cand = player(*args, conds.model, jax.vmap(warm_start)(states, t))
-        else:
-            cand = player(*args, conds.model)._replace(multipliers=None)
-        cand = cand.with_start()
+        # q_rest = q_d: the return goes to the desired posture at the planning instant (as before the Player
+        # interface, when ``ttjax.plan``'s q_rest defaulted to q0).
+        request = StrikeRequest(q_d, qd_d, ball_pos, states.est_vel, conds.model_spin, conds.goal, conds.t_land, q_d)
+        init = jax.vmap(warm_start)(states, t) if player.warm_start else None
+        cand = jax.vmap(lambda r, p, i: plan_trial(player, r, p, i))(request, conds.model, init).with_start()
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
         # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
         # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.

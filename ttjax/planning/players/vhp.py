@@ -44,11 +44,10 @@ import jax.numpy as jnp
 
 from ttjax.params import Params, WAMParams
 from ttjax.physics import ball as ballmod
-from ttjax.planning import ik, targets, trajectory
+from ttjax.planning import ik, limits, targets, trajectory
 from ttjax.planning import strike as strikemod
-from ttjax.planning.planner import PlannerConfig
 from ttjax.planning.strike import EFFORT_SCALE, REACH, SHOULDER
-from ttjax.planning.types import Plan, PlanStatus
+from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
 __all__ = [
     "VHPConfig",
@@ -57,12 +56,8 @@ __all__ = [
     "racket_m11",
     "racket_targets",
     "hitting_posture",
-    "plan_one_vhp",
+    "plan_one",
     "plan_vhp",
-    "four_stage",
-    "evaluate_four_stage",
-    "chain_limits_ok",
-    "cubic_limits_ok",
     "Y_VHP",
 ]
 
@@ -89,7 +84,7 @@ class VHPConfig:
       posture_margin: how far inside the joint limits the IK keeps the hitting posture, rad.
       hold: whether the strike may start after a hold (``Plan.t_start``); False: one cubic over the whole T.
       durations: candidate strike durations after a hold, s (besides T itself; see
-        ``trajectory.strike_start``; default ``trajectory.STRIKE_DURATIONS``).
+        ``limits.strike_start``; default ``limits.STRIKE_DURATIONS``).
     """
 
     model: RacketModel = "inverse"
@@ -101,7 +96,7 @@ class VHPConfig:
     preparation_time: float = 0.3
     posture_margin: float = 0.1
     hold: bool = True
-    durations: tuple[float, ...] = trajectory.STRIKE_DURATIONS
+    durations: tuple[float, ...] = limits.STRIKE_DURATIONS
 
 
 class Crossing(NamedTuple):
@@ -223,89 +218,56 @@ def hitting_posture(
     return jax.tree.map(lambda a: a[best], both), faces[best]
 
 
-def _finite(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
-    ok = jnp.all(jnp.isfinite(a))
-    return jnp.where(ok, a, fallback), ok
-
-
-def cubic_limits_ok(c: trajectory.Cubic, wam: WAMParams, samples: int = 100, tol: float = 1e-3) -> jax.Array:
-    """Joint positions, speeds and accelerations within limits at ``samples`` points of a cubic (unbatched)."""
-    u = jnp.linspace(0.0, 1.0, samples, dtype=c.T.dtype)
-    q, qd, qdd = trajectory.evaluate(c, u[:, None] * c.T)
-    return (
-        jnp.all(q >= jnp.asarray(wam.q_min) - tol)
-        & jnp.all(q <= jnp.asarray(wam.q_max) + tol)
-        & jnp.all(jnp.abs(qd) <= jnp.asarray(wam.qd_max) * (1 + tol))
-        & jnp.all(jnp.abs(qdd) <= jnp.asarray(wam.qdd_max) * (1 + tol))
-    )
-
-
-def plan_one_vhp(
-    q0: jax.Array,
-    qd0: jax.Array,
-    ball_pos: jax.Array,
-    ball_vel: jax.Array,
-    spin: jax.Array,
-    goal: jax.Array,
-    t_land: jax.Array,
+def plan_one(
+    request: StrikeRequest,
     params: Params,
-    q_rest: jax.Array,
+    config: PlannerConfig = PlannerConfig(),  # noqa: B008 (frozen, hashable)
     init: Plan | None = None,
     *,
     y_vhp: jax.Array | float = Y_VHP,
-    config: PlannerConfig = PlannerConfig(),  # noqa: B008 (frozen, hashable)
     vhp: VHPConfig = VHPConfig(),  # noqa: B008
 ) -> Plan:
-    """Plan one VHP strike (unbatched, jittable); positional signature of ``planner.plan_one``.
+    """Plan one VHP strike (unbatched, jittable): the ``PlanFn`` of the registry's "vhp" and "vhp@Y" players.
 
-    Shapes: q0, qd0, q_rest (7,); ball_pos, ball_vel, spin, goal (3,); t_land (); y_vhp (). ``q_rest`` is
-    also the comfort posture of the IK. ``init`` is accepted for signature compatibility and ignored (the
-    VHP player has nothing to warm-start). Returns a ``Plan`` with iterations 0 and multipliers None;
-    ``eq_violation`` is the IK position residual (m), ``ineq_violation`` the largest joint-limit excess,
-    both of the executed movement (``t_start`` set, see the module doc, step 6).
+    Shapes: ``request`` of one ball (``StrikeRequest``); y_vhp (). ``request.q_rest`` is also the comfort
+    posture of the IK. ``init`` is ignored (the VHP player has nothing to warm-start). Returns a ``Plan``
+    with iterations 0 and multipliers None; ``eq_violation`` is the IK position residual (m),
+    ``ineq_violation`` the largest joint-limit excess, both of the executed movement (``t_start`` set, see
+    the module doc, step 6).
     """
     del init
+    request, ball_ok, inputs_ok = strikemod.sanitize_request(request, params, config.t_land)
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
     dtype = q0.dtype
-    ball_pos, ok_p = _finite(ball_pos, jnp.array([0.0, -4.11, -0.76], dtype))
-    ball_vel, ok_v = _finite(ball_vel, jnp.array([0.0, 4.0, 3.84], dtype))
-    spin, ok_s = _finite(spin, jnp.zeros(3, dtype))
-    q_rest, ok_r = _finite(q_rest, jnp.zeros(7, dtype))
-    q0, ok_q = _finite(q0, q_rest)
-    qd0, ok_qd = _finite(qd0, jnp.zeros(7, dtype))
-    goal, ok_g = _finite(goal, targets.default_goal(params).astype(dtype))
-    t_land_ok = jnp.isfinite(t_land) & (t_land > 0.05)
-    t_land = jnp.where(t_land_ok, t_land, config.t_land)
     y_vhp = jnp.asarray(y_vhp, dtype)
     y_ok = jnp.isfinite(y_vhp)
     y_vhp = jnp.where(y_ok, y_vhp, Y_VHP)
-    ball_ok = ok_p & ok_v & ok_s
-    inputs_ok = ok_r & ok_q & ok_qd & ok_g & t_land_ok & y_ok
+    inputs_ok = inputs_ok & y_ok
 
     pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
     cross = plane_crossing(pred, y_vhp, params)
     strikable = strikemod.hitting_window(pred, q0, params).valid  # the optimising players' test of the ball
     _, v_des, n_des = racket_targets(cross.pos, cross.vel, spin, goal, t_land, params, vhp.model)
-    v_des, ok_vd = _finite(v_des, jnp.zeros(3, dtype))
-    n_des, ok_nd = _finite(n_des, jnp.array([0.0, -1.0, 0.0], dtype))
+    v_des, ok_vd = strikemod.sanitize(v_des, jnp.zeros(3, dtype))
+    n_des, ok_nd = strikemod.sanitize(n_des, jnp.array([0.0, -1.0, 0.0], dtype))
     res, face = hitting_posture(cross.pos, n_des, q_rest, q_rest, params.wam, vhp)
     q_f = res.q
     qd_f = ik.velocity_ik(q_f, v_des, params.wam)
-    qd_f, ok_qdf = _finite(qd_f, jnp.zeros(7, dtype))
+    qd_f, ok_qdf = strikemod.sanitize(qd_f, jnp.zeros(7, dtype))
     T = jnp.maximum(cross.time, config.dt)
     T_rest = jnp.asarray(config.t_rest, dtype)
 
     tol = config.limit_tolerance
     if vhp.hold:
         # Strictly inside the limits where a candidate is (tol 0); the status below allows ``tol``.
-        t_start = trajectory.strike_start(q0, qd0, q_f, qd_f, T, params.wam, vhp.durations, tol=0.0).t_start
+        t_start = limits.strike_start(q0, qd0, q_f, qd_f, T, params.wam, vhp.durations, tol=0.0).t_start
     else:
         t_start = jnp.zeros_like(T)
     # The movement that is executed (``Plan.segments`` / ``evaluate``): hold, strike over T − t_start, return.
     strike, ret = trajectory.strike_and_return(q0, qd0, q_f, qd_f, T - t_start, q_rest, T_rest)
-    limits_ok = cubic_limits_ok(strike, params.wam, config.limit_samples, tol) & cubic_limits_ok(
-        ret, params.wam, config.limit_samples, tol
-    )
-    excess = lambda c: jnp.max(jnp.stack([jnp.max(m) for m in trajectory.limit_violations(c, params.wam)]))
+    ok_along = lambda c: limits.cubic_within_limits(c, params.wam, config.limit_samples, tol)
+    limits_ok = ok_along(strike) & ok_along(ret)
+    excess = lambda c: jnp.max(jnp.stack([jnp.max(m) for m in limits.limit_violations(c, params.wam)]))
     ik_ok = (res.pos_error <= vhp.position_tol) & (res.normal_error <= vhp.normal_tol)
     solved = cross.valid & ok_vd & ok_nd & ik_ok & limits_ok & ok_qdf
     status = jnp.where(
@@ -339,11 +301,9 @@ def plan_one_vhp(
 
 
 @partial(jax.jit, static_argnames=("config", "vhp"))
-def _plan_vhp_flat(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, y_vhp, *, config, vhp):
-    one = lambda a, b, c, d, e, f, g, h, y: plan_one_vhp(
-        a, b, c, d, e, f, g, params, h, y_vhp=y, config=config, vhp=vhp
-    )
-    return jax.vmap(one)(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, y_vhp)
+def _plan_vhp_flat(request: StrikeRequest, params: Params, y_vhp: jax.Array, *, config, vhp) -> Plan:
+    one = lambda r, y: plan_one(r, params, config, y_vhp=y, vhp=vhp)
+    return jax.vmap(one)(request, y_vhp)
 
 
 def plan_vhp(
@@ -389,64 +349,5 @@ def plan_vhp(
         extra=(y_vhp,),
         extra_names=("y_vhp",),
     )
-    out = _plan_vhp_flat(
-        f.q0,
-        f.qd0,
-        f.ball_pos,
-        f.ball_vel,
-        f.spin,
-        f.goal,
-        f.t_land,
-        params,
-        f.q_rest,
-        f.extra[0],
-        config=config,
-        vhp=vhp,
-    )
+    out = _plan_vhp_flat(f.request, params, f.extra[0], config=config, vhp=vhp)
     return strikemod.unflatten(out, f.batch)
-
-
-# [M11]'s four-stage movement ----------------------------------------------------------------------------
-
-
-def four_stage(plan: Plan, vhp: VHPConfig = VHPConfig()) -> trajectory.QuinticChain:  # noqa: B008
-    """[M11] §III-A's movement as quintics (7–9) through the plan's hitting state.
-
-    Stages (absolute time from the plan's start, knots t_0 … t_4):
-      awaiting [0, t_1]: from (q₀, q̇₀, 0) to (q₀, 0, 0), waiting until the hitting point is well known;
-      preparation [t_1, t_2]: to the backswing posture q_b = q_f − ½ q̇_f T_hit at rest (zero velocity and
-        acceleration), t_2 = T − T_hit;
-      hitting [t_2, T]: to (q_f, q̇_f, 0), T_hit = ``vhp.hitting_time`` (≈ 80 ms) — a constant-acceleration
-        swing would cover ½ q̇_f T_hit, which is what the backswing provides;
-      finishing [T, T + T_rest]: decelerate to the rest posture (q_rest, 0, 0).
-    The preparation lasts ``vhp.preparation_time`` or what remains before the hitting stage (at least
-    1 ms for the awaiting stage). Batched over the plan's shape.
-    """
-    T, T_rest = plan.T, jnp.broadcast_to(plan.T_rest, plan.T.shape)
-    t_hit = jnp.minimum(vhp.hitting_time, 0.5 * T)
-    t2 = T - t_hit
-    t1 = jnp.maximum(t2 - vhp.preparation_time, jnp.minimum(1e-3, 0.5 * t2))
-    zero = jnp.zeros_like(plan.q_f)
-    q_b = plan.q_f - 0.5 * plan.qd_f * t_hit[..., None]
-    q = jnp.stack([plan.q0, plan.q0, q_b, plan.q_f, plan.q_rest])
-    qd = jnp.stack([plan.qd0, zero, zero, plan.qd_f, zero])
-    qdd = jnp.stack([zero] * 5)
-    times = jnp.stack([jnp.zeros_like(T), t1, t2, T, T + T_rest])
-    return trajectory.quintic_chain(q, qd, qdd, times)
-
-
-def evaluate_four_stage(chain: trajectory.QuinticChain, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Joint position, velocity and acceleration of a four-stage movement at absolute times t (s)."""
-    return trajectory.evaluate_chain(chain, t)
-
-
-def chain_limits_ok(chain: trajectory.QuinticChain, wam: WAMParams, samples: int = 400, tol: float = 1e-3):
-    """Joint limits met at ``samples`` uniform times of an (unbatched) four-stage movement."""
-    t = jnp.linspace(chain.times[0], chain.times[-1], samples)
-    q, qd, qdd = trajectory.evaluate_chain(chain, t)
-    return (
-        jnp.all(q >= jnp.asarray(wam.q_min) - tol)
-        & jnp.all(q <= jnp.asarray(wam.q_max) + tol)
-        & jnp.all(jnp.abs(qd) <= jnp.asarray(wam.qd_max) * (1 + tol))
-        & jnp.all(jnp.abs(qdd) <= jnp.asarray(wam.qdd_max) * (1 + tol))
-    )

@@ -1,0 +1,189 @@
+"""The per-ball pipeline of the optimising players (Focused and Defensive, [K18] §4.1–4.2); all of it jittable.
+
+1. predict the incoming ball over ``horizon`` (``ball.predict``: RK4 of (9) every 10 ms, the table bounce
+   (10–13) split inside the step);
+2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
+3. compute the desired racket quantities over the window (BVP (21) and inverted contact model (16));
+4. initialise by IK at the guessed hitting time (or from a previous ``Plan``: online corrections);
+5. solve the player's constrained problem with ``ttjax.optim.constrained`` (augmented Lagrangian);
+6. check the joint limits densely along strike and return and set the per-ball status.
+
+Steps 1–4 are ``prepare``, 5–6 ``solve_prepared``: ``ttjax.planning.planner`` compiles them as two stages
+for batches. ``plan_one`` is both, the ``PlanFn`` of the registry's "focused" and "defensive" players.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ttjax.optim import constrained
+from ttjax.params import Params
+from ttjax.physics import ball as ballmod
+from ttjax.planning import limits, targets
+from ttjax.planning import strike as strikemod
+from ttjax.planning.players import defensive, focused
+from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
+
+__all__ = ["PROBLEMS", "Prepared", "prepare", "solve_prepared", "plan_one"]
+
+PROBLEMS = {
+    "focused": (focused.objective, None, focused.equalities, focused.inequalities),
+    "defensive": (defensive.objective, defensive.residuals, defensive.equalities, defensive.inequalities),
+}
+"""The optimising players' problems: (objective, least-squares residuals or None, equalities, inequalities)."""
+
+
+class Prepared(NamedTuple):
+    """Everything the solver stage needs for one ball (output of ``prepare``)."""
+
+    problem: strikemod.StrikeProblem
+    x0: jax.Array
+    valid: jax.Array
+    multipliers: object
+    inputs_ok: jax.Array  # False: an input other than the ball is bad (status INVALID_INPUT)
+
+
+def prepare(
+    request: StrikeRequest,
+    params: Params,
+    config: PlannerConfig = PlannerConfig(),  # noqa: B008 (frozen, hashable)
+    init: Plan | None = None,
+) -> Prepared:
+    """Steps 1–4 of the pipeline for one ball: prediction, hitting window, desired racket quantities, x₀.
+
+    The prediction is RK4 of (9) on the ``config.path_dt`` grid with the table bounce (10–13) inside the
+    step; the racket table (21, 16) is solved on ``config.table_samples`` samples from the window's start
+    and ``t_hi`` is cut to the solved span; the IK start (64) solves both racket faces in one batch.
+
+    Non-finite inputs are replaced by harmless values and flagged (``valid`` False; ``inputs_ok`` False where
+    the bad input is not the ball's state), so nothing downstream sees a NaN.
+    """
+    request, ball_ok, inputs_ok = strikemod.sanitize_request(request, params, config.t_land)
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
+    dtype = q0.dtype
+
+    pred = ballmod.predict(
+        ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
+    )
+    window = strikemod.hitting_window(pred, q0, params)
+    table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
+    t_hi = jnp.maximum(jnp.minimum(window.t_hi, t_max), window.t_lo)
+    t_guess = jnp.minimum(window.t_guess, t_hi)
+    x_ik, face_ik, _ = strikemod.initial_guess(table, q0, t_guess, params, comfort=q_rest)
+
+    if init is not None:
+        x_init = strikemod.join(init.q_f, init.qd_f, init.T)
+        unset = (init.status == PlanStatus.INVALID_BALL) | (init.status == PlanStatus.INVALID_INPUT)
+        use_init = jnp.all(jnp.isfinite(x_init)) & ~unset
+        x0 = jnp.where(use_init, x_init, x_ik)
+        face = jnp.where(use_init, init.face, face_ik)
+        multipliers = init.multipliers
+    else:
+        x0, face, multipliers = x_ik, face_ik, None
+
+    problem = strikemod.StrikeProblem(
+        q0=q0,
+        qd0=qd0,
+        q_rest=q_rest,
+        T_rest=jnp.asarray(config.t_rest, dtype),
+        table=table,
+        spin=spin,
+        t_lo=window.t_lo,
+        t_hi=t_hi,
+        face=face,
+        weights=jnp.ones(7, dtype),
+        params=params,
+    )
+    lo, hi = strikemod.bounds(problem)
+    return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
+
+
+def solve_prepared(
+    prep: Prepared,
+    player: str = "focused",
+    config: PlannerConfig = PlannerConfig(),  # noqa: B008
+) -> Plan:
+    """Steps 5–6 for one ball: solve the player's problem ("focused" or "defensive", ``PROBLEMS``) and set the
+    status (dense limit check)."""
+    problem = prep.problem
+    objective, residuals, eq, ineq = PROBLEMS[player]
+    solver_config = dataclasses.replace(config.solver, hessian=config.focused_hessian)
+    if player == "defensive":
+        solver_config = dataclasses.replace(
+            config.solver, max_iterations=config.defensive_iterations, hessian=config.defensive_hessian
+        )
+    sol = constrained.solve(
+        objective,
+        prep.x0,
+        problem,
+        eq=eq,
+        ineq=ineq,
+        residuals=residuals,
+        bounds=strikemod.bounds(problem),
+        config=solver_config,
+        multipliers=prep.multipliers,
+        valid=prep.valid,
+    )
+    x, x_finite = strikemod.sanitize(sol.x, prep.x0)
+    q_f, qd_f, T = strikemod.split(x)
+    finite_or_inf = lambda a: jnp.where(jnp.isfinite(a), a, jnp.inf)
+    result = Plan(
+        q0=problem.q0,
+        qd0=problem.qd0,
+        q_f=q_f,
+        qd_f=qd_f,
+        T=T,
+        q_rest=problem.q_rest,
+        T_rest=problem.T_rest,
+        face=problem.face,
+        status=jnp.asarray(PlanStatus.CONVERGED, jnp.int32),
+        cost=finite_or_inf(sol.cost),
+        eq_violation=finite_or_inf(sol.eq_violation),
+        ineq_violation=finite_or_inf(sol.ineq_violation),
+        iterations=jnp.asarray(sol.iterations, jnp.int32),
+        multipliers=sol.multipliers,
+    )
+    ok_along = lambda c: limits.cubic_within_limits(c, problem.params.wam, config.limit_samples, config.limit_tolerance)
+    strike, ret = result.segments()
+    limits_ok = ok_along(strike) & ok_along(ret)
+    failed = (
+        ~x_finite
+        | ~limits_ok
+        | (sol.status == constrained.Status.INFEASIBLE)
+        | (sol.status == constrained.Status.INVALID)
+    )
+    status = jnp.where(
+        ~prep.inputs_ok,
+        PlanStatus.INVALID_INPUT,
+        jnp.where(
+            ~prep.valid,
+            PlanStatus.INVALID_BALL,
+            jnp.where(
+                failed,
+                PlanStatus.INFEASIBLE,
+                jnp.where(sol.status == constrained.Status.CONVERGED, PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS),
+            ),
+        ),
+    )
+    return result._replace(status=status.astype(jnp.int32))
+
+
+def plan_one(
+    request: StrikeRequest,
+    params: Params,
+    config: PlannerConfig = PlannerConfig(),  # noqa: B008
+    init: Plan | None = None,
+    *,
+    player: str = "focused",
+) -> Plan:
+    """Plan one strike of an optimising player (unbatched, jittable; ``vmap`` it for batches).
+
+    ``request`` of one ball: q0, qd0, q_rest (7,); ball_pos, ball_vel, spin, goal (3,); t_land (). Units SI.
+    ``init``: a previous ``Plan`` whose (q_f, q̇_f, T, face, multipliers) start the solver (T measured
+    from this plan's start: shift it by the time elapsed since the previous plan was made).
+    """
+    return solve_prepared(prepare(request, params, config, init), player, config)
