@@ -19,7 +19,7 @@ Y = -0.6
 
 LAUNCH_POS = jnp.array([[0.4, -4.11, -0.76], [0.42, -4.10, -0.75], [0.0, -4.11, -0.76]])
 LAUNCH_VEL = jnp.array([[-1.08, 4.80, 3.84], [-1.05, 4.75, 3.86], [0.0, 7.0, 3.84]])
-"""Left gun nominal (SCIENCE.md §1), a nearby ball, and one that flies past the table."""
+"""Left gun nominal (docs/frame.md), a nearby ball, and one that flies past the table."""
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +131,7 @@ def test_four_stage_movement_passes_through_the_hit(batch):
 Q_CENTRE = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
 CENTRE_POS = jnp.array([0.0, -4.11, -0.76])
 CENTRE_VEL = jnp.array([[0.0, 4.0, 3.84], [0.05, 4.05, 3.84], [-0.05, 3.95, 3.86], [0.0, 4.1, 3.8]])
-"""The centre gun's nominal ball (SCIENCE.md §1) and three nearby ones: slow, they reach y = −0.6 ≈ 1.1 s after
+"""The centre gun's nominal ball (docs/frame.md) and three nearby ones: slow, they reach y = −0.6 ≈ 1.1 s after
 the loop's first planning ticks."""
 
 

@@ -8,7 +8,7 @@
   scratch (``jax.clear_caches`` first: JAX keeps compiled programs in memory, so a second compile of the same
   shapes, e.g. batch 1 after the latency section, or the prepare stage the two players share, would measure
   only a cache look-up), and batch 1 compiled once for latency and throughput;
-* success: balls from the ball-gun distributions of SCIENCE.md §1 (left, centre, right; std 0.05 on
+* success: balls from the ball-gun distributions of docs/frame.md (left, centre, right; std 0.05 on
   position and velocity), the arm starting from the MPI posture of the same name, one plan from the true
   ball state 0.2 s after launch, executed by ``ttjax.planning.verify``; the fraction of valid balls (legal bounce
   on the robot's court) returned legally. Optionally with 3000 rpm topspin known to the planner.
@@ -40,14 +40,14 @@ GUNS = {
     "centre": ((0.0, -4.11, -0.76), (0.0, 4.00, 3.84)),
     "right": ((-0.4, -4.11, -0.76), (1.08, 4.80, 3.84)),
 }
-"""Ball-gun mean positions and velocities of the MPI simulator (SCIENCE.md §1)."""
+"""Ball-gun mean positions and velocities of the MPI simulator (docs/frame.md)."""
 
 POSTURES = {
     "left": (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3),
     "centre": (0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0),
     "right": (1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3),
 }
-"""Initial postures of the MPI tests (SCIENCE.md §3), one per ball-gun side."""
+"""Initial postures of the MPI tests (docs/robot.md), one per ball-gun side."""
 
 TOPSPIN = (-314.0, 0.0, 0.0)  # 3000 rpm about −x: topspin for a ball flying towards +y
 

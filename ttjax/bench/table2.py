@@ -1,11 +1,11 @@
 """`ttjax bench table2`: [K18] Table 2 / Fig. 6 in kinematic verification, and the warm-start effect (Fig. 7).
 
 Table 2 setting: initial ball states b_init ~ N(μ, 0.1² I) (all six components of position and velocity),
-μ at the opponent court's left corner. Here μ is the left ball gun of SCIENCE.md §1: position
+μ at the opponent court's left corner. Here μ is the left ball gun of docs/frame.md: position
 (0.4, −4.11, −0.76) — 0.36 m inside the court's left edge (x = +0.7625, the robot's left), 0.2 m behind
 its far end, 0.15 m above the table — and the left gun's mean velocity (−1.08, 4.80, 3.84) m/s, which
 sends the ball diagonally across to the robot's right half. Every ball is propagated ``delay`` = 0.2 s by
-the model and planned once from its true state, the arm starting at the MPI "left" posture (SCIENCE.md §3;
+the model and planned once from its true state, the arm starting at the MPI "left" posture (docs/robot.md;
 the posture of ``bench.plan`` for the left gun), landing goal the centre of the opponent's court, T_land
 0.6 s. Players: VHP at y = −0.7, −0.6, −0.5, −0.4 m ([M11], ``players.vhp``), Focused and Defensive
 ([K18] §4). Outcomes by ``ttjax.planning.verify.verify_plan``; a plan that is not usable (status other than
@@ -40,12 +40,12 @@ from ttjax.planning.verify import Outcome, verify_plan
 __all__ = ["MU_POS", "MU_VEL", "Q_START", "Y_PLANES", "sample_balls", "evaluate", "table2", "warmstart_effect", "run"]
 
 MU_POS = (0.4, -4.11, -0.76)
-"""Mean initial ball position: behind the opponent court's left corner (the left gun of SCIENCE.md §1), m."""
+"""Mean initial ball position: behind the opponent court's left corner (the left gun of docs/frame.md), m."""
 MU_VEL = (-1.08, 4.80, 3.84)
 """Mean initial ball velocity: the left gun's, m/s."""
 STD = 0.1
 Q_START = (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3)
-"""Start and rest posture: the MPI "left" posture (SCIENCE.md §3)."""
+"""Start and rest posture: the MPI "left" posture (docs/robot.md)."""
 Y_PLANES = (-0.7, -0.6, -0.5, -0.4)
 PUBLISHED = {"vhp_y-0.7": 31, "vhp_y-0.6": 37, "vhp_y-0.5": 28, "vhp_y-0.4": 29}
 VERIFY_HORIZON = 2.6

@@ -132,7 +132,7 @@ def plan_command(
 ) -> None:
     """Plan a strike for one ball state, verify it by kinematic execution, and print the result.
 
-    Without --pos / --vel it plans for the centre ball gun's mean ball at launch (SCIENCE.md §1).
+    Without --pos / --vel it plans for the centre ball gun's mean ball at launch (docs/frame.md).
     """
     if player not in PLAYER_OPTIONS:
         fail(f"--player: unknown {player!r} (expected focused, defensive or vhp)")

@@ -83,7 +83,7 @@ class Plan(NamedTuple):
     merged into one cubic. It keeps what the rest of ttjax relies on — one cubic per strike with closed-form
     extrema (38–40) and cost (29), the same return, T still measured from the plan's start — and is one
     scalar field, so plans of every player stay fixed-shape pytrees under vmap/jit. With t_start None or 0
-    ``evaluate`` gives the plain strike and return bit for bit. ``players.vhp.four_stage`` still builds the
+    ``evaluate`` gives the plain strike and return bit for bit. ``players.vhp_stages.four_stage`` still builds the
     quintic chain of [M11] for comparison; it is not executed.
     """
 

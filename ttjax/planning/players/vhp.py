@@ -19,14 +19,14 @@ court, crosses the plane y = y_VHP; the rest follows in closed form.
    One cubic from rest over the whole time to the crossing (≈ 1.1 s for a centre-gun ball) to a fast
    hitting state needs a backswing that crosses the joint limits; [M11] instead waits and then swings in
    a short preparation and hitting stage. The strike's duration is chosen from ``VHPConfig.durations``
-   (``trajectory.strike_start``): the least-cost candidate within the limits, i.e. the earliest start that
+   (``limits.strike_start``): the least-cost candidate within the limits, i.e. the earliest start that
    fits; only an arm at rest may hold. ``VHPConfig(hold=False)`` gives the single cubic over T.
    [M11]'s four stages as quintics (7–9) through the same hitting state remain available as
-   ``four_stage`` / ``evaluate_four_stage`` (not executed by ``Plan.evaluate``).
+   ``vhp_stages.four_stage`` / ``evaluate_four_stage`` (not executed by ``Plan.evaluate``).
 
 Statuses, as for the optimising players (``ttjax.planning.types.PlanStatus``): INVALID_INPUT when an input other
 than the ball is not finite (or t_land <= 0.05 s); INVALID_BALL when the ball's state is not finite or the ball
-may not be struck at all (``players.common.hitting_window``: no legal bounce, never within reach), the same
+may not be struck at all (``strike.hitting_window``: no legal bounce, never within reach), the same
 test as the Focused and Defensive Players'; INFEASIBLE when the ball may be struck but not by this player: the
 plane is not crossed within reach after the bounce, the IK residual exceeds ``VHPConfig.position_tol`` /
 ``normal_tol``, or a joint limit is crossed along the executed strike (after its hold) or the return (dense
