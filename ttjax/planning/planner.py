@@ -24,12 +24,10 @@ import jax
 import jax.numpy as jnp
 
 from ttjax.params import Params
-from ttjax.planning import pipeline
-from ttjax.planning import strike as strikemod
+from ttjax.planning import inputs, pipeline
 from ttjax.planning.pipeline import Prepared
 from ttjax.planning.players import hold, vhp
-from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
-from ttjax.planning.types import Player as PlayerT
+from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, Player, StrikeRequest
 
 __all__ = [
     "PlannerConfig",
@@ -45,15 +43,15 @@ __all__ = [
     "vhp_plane",
 ]
 
-Player = Literal["focused", "defensive", "vhp"]
+PlayerName = Literal["focused", "defensive", "vhp"]
 PLAYERS = ("focused", "defensive", "vhp")
 """The players of ``ttjax.plan`` (the registry also has "hold" and "vhp@Y")."""
 
 _REGISTRY = {
-    "focused": PlayerT("focused", partial(pipeline.plan_one, player="focused"), warm_start=True),
-    "defensive": PlayerT("defensive", partial(pipeline.plan_one, player="defensive"), warm_start=True),
-    "vhp": PlayerT("vhp", vhp.plan_one, warm_start=False),
-    "hold": PlayerT("hold", hold.plan_one, warm_start=False),
+    "focused": Player("focused", partial(pipeline.plan_one, player="focused"), warm_start=True),
+    "defensive": Player("defensive", partial(pipeline.plan_one, player="defensive"), warm_start=True),
+    "vhp": Player("vhp", vhp.plan_one, warm_start=False),
+    "hold": Player("hold", hold.plan_one, warm_start=False),
 }
 
 ALIASES = {"plane": "vhp@-0.5"}
@@ -78,16 +76,16 @@ def player_names() -> tuple[str, ...]:
 
 def is_player(name) -> bool:
     """Whether ``get_player`` accepts ``name``: a registry name, "vhp@Y", or a ``Player``."""
-    return isinstance(name, PlayerT) or name in player_names() or vhp_plane(name) is not None
+    return isinstance(name, Player) or name in player_names() or vhp_plane(name) is not None
 
 
 @functools.cache
-def get_player(name: str | PlayerT) -> PlayerT:
+def get_player(name: str | Player) -> Player:
     """The ``Player`` of a name (see module doc), or the ``Player`` itself; ValueError for unknown names.
 
     Cached, so equal names give the same (hashable, static) player.
     """
-    if isinstance(name, PlayerT):
+    if isinstance(name, Player):
         return name
     if name in _REGISTRY:
         return _REGISTRY[name]
@@ -95,7 +93,7 @@ def get_player(name: str | PlayerT) -> PlayerT:
         return get_player(ALIASES[name])
     y = vhp_plane(name)
     if y is not None:
-        return PlayerT(name, partial(vhp.plan_one, y_vhp=y), warm_start=False)
+        return Player(name, partial(vhp.plan_one, y_vhp=y), warm_start=False)
     known = ", ".join([*_REGISTRY, *ALIASES, "vhp@Y (plane at y = Y m, -3 < Y < 0)"])
     raise ValueError(f"player: unknown {name!r} (expected one of {known})")
 
@@ -121,7 +119,7 @@ def plan_one(
     config: PlannerConfig | None = None,
     init: Plan | None = None,
     *,
-    player: str | PlayerT = "focused",
+    player: str | Player = "focused",
 ) -> Plan:
     """Plan one strike with a registry player (unbatched, jittable; ``vmap`` it — ``plan`` does this for you).
 
@@ -160,7 +158,7 @@ def plan(
     ball_pos,
     ball_vel,
     *,
-    player: Player = "defensive",
+    player: PlayerName = "defensive",
     spin=None,
     goal=None,
     t_land=None,
@@ -222,9 +220,9 @@ def plan(
         )
     params = Params() if params is None else params
     config = PlannerConfig() if config is None else config
-    f = strikemod.flatten_inputs(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land)
-    init_flat = None if init is None else strikemod.flatten_like(init, f.batch)
-    return strikemod.unflatten(_plan_flat(f.request, params, init_flat, player=player, config=config), f.batch)
+    f = inputs.flatten_inputs(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land)
+    init_flat = None if init is None else inputs.flatten_like(init, f.batch)
+    return inputs.unflatten(_plan_flat(f.request, params, init_flat, player=player, config=config), f.batch)
 
 
 def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, goal, t_land, params, init, config):
@@ -257,7 +255,7 @@ def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, 
 def compile_planner(
     batch: int,
     *,
-    player: Player = "defensive",
+    player: PlayerName = "defensive",
     config: PlannerConfig | None = None,
     params: Params | None = None,
     dtype=jnp.float64,
@@ -302,7 +300,7 @@ def compile_planner(
             raise TypeError(f"params: expected a ttjax.Params, got {type(params).__name__}")
         request = StrikeRequest(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest)
         for name, value in zip(names, request, strict=True):
-            shape, kind = strikemod.check_numeric(name, value)
+            shape, kind = inputs.check_numeric(name, value)
             if shape != expected[name] or kind != kind_expected:
                 raise ValueError(
                     f"{name}: this planner was compiled for shape {expected[name]} {kind_expected.name}, "

@@ -44,7 +44,7 @@ import jax.numpy as jnp
 
 from ttjax.params import Params, WAMParams
 from ttjax.physics import ball as ballmod
-from ttjax.planning import ik, limits, targets, trajectory
+from ttjax.planning import ik, inputs, limits, targets, trajectory
 from ttjax.planning import strike as strikemod
 from ttjax.planning.strike import EFFORT_SCALE, REACH, SHOULDER
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
@@ -335,7 +335,7 @@ def plan_vhp(
     params = Params() if params is None else params
     config = PlannerConfig() if config is None else config
     vhp = VHPConfig() if vhp is None else vhp
-    f = strikemod.flatten_inputs(
+    f = inputs.flatten_inputs(
         q0,
         qd0,
         ball_pos,
@@ -350,4 +350,4 @@ def plan_vhp(
         extra_names=("y_vhp",),
     )
     out = _plan_vhp_flat(f.request, params, f.extra[0], config=config, vhp=vhp)
-    return strikemod.unflatten(out, f.batch)
+    return inputs.unflatten(out, f.batch)
