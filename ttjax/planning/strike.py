@@ -16,7 +16,8 @@ import numpy as np
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
-from ttjax.planning import ik, targets, trajectory
+from ttjax.planning import ik, limits, targets, trajectory
+from ttjax.planning.types import StrikeRequest
 
 __all__ = [
     "StrikeProblem",
@@ -30,12 +31,8 @@ __all__ = [
     "initial_guess",
     "SHOULDER",
     "REACH",
-    "FlatInputs",
-    "flatten_inputs",
-    "check_numeric",
-    "check_batch_shapes",
-    "unflatten",
-    "flatten_like",
+    "sanitize",
+    "sanitize_request",
 ]
 
 SHOULDER = np.array([0.0, 0.0, -0.346])
@@ -110,7 +107,7 @@ def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = Tru
     their limits so every entry is a fraction of its limit (rad for positions); ``LIMIT_MARGIN`` is kept.
     """
     q_f, qd_f, T = split(x)
-    terms = trajectory.strike_limit_terms(
+    terms = limits.strike_limit_terms(
         p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest, p.params.wam, include_return=include_return
     )
     return terms.reshape(-1) + LIMIT_MARGIN
@@ -245,131 +242,30 @@ def initial_guess(
     return join(q_f, qd_f, t_guess), face, jnp.min(err)
 
 
-def check_numeric(name: str, value) -> tuple[tuple[int, ...], np.dtype]:
-    """Shape and dtype of an array-like argument, without reading its values (tracers pass); TypeError naming
-    the argument for None, strings and other non-numeric values, ValueError for ragged nested lists."""
-    if value is None or isinstance(value, str | bytes):
-        raise TypeError(f"{name}: expected a numeric array, got {type(value).__name__}")
-    if hasattr(value, "shape") and hasattr(value, "dtype"):
-        shape, dtype = tuple(value.shape), np.dtype(value.dtype)
-    else:
-        try:
-            a = np.asarray(value)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"{name}: not an array ({e})") from None
-        shape, dtype = a.shape, a.dtype
-    if not (np.issubdtype(dtype, np.number) or np.issubdtype(dtype, np.bool_)):
-        raise TypeError(f"{name}: expected a numeric array, got dtype {dtype}")
-    return shape, dtype
+def sanitize(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(a, True) if every entry of a is finite, else (fallback, False): nothing downstream sees a NaN."""
+    finite = jnp.all(jnp.isfinite(a))
+    return jnp.where(finite, a, fallback), finite
 
 
-def check_batch_shapes(shapes: dict[str, tuple[int, ...]]) -> tuple[int, ...]:
-    """Broadcast the batch shapes of named arguments; ValueError naming the first that does not broadcast."""
-    batch: tuple[int, ...] = ()
-    seen = []
-    for name, shape in shapes.items():
-        try:
-            batch = tuple(np.broadcast_shapes(batch, shape))
-        except ValueError:
-            raise ValueError(
-                f"{name}: batch shape {shape} does not broadcast with {batch}, the batch shape of {', '.join(seen)}"
-            ) from None
-        seen.append(name)
-    return batch
+def sanitize_request(
+    request: StrikeRequest, params: Params, t_land_default: float
+) -> tuple[StrikeRequest, jax.Array, jax.Array]:
+    """A request with its non-finite inputs replaced by harmless values (and t_land ≤ 0.05 s by the default).
 
-
-def _as_vector(name: str, value, size: int, dtype) -> jax.Array:
-    shape, _ = check_numeric(name, value)
-    if len(shape) == 0 or shape[-1] != size:
-        raise ValueError(f"{name}: expected shape (..., {size}), got {shape}")
-    return jnp.asarray(value, dtype)
-
-
-class FlatInputs(NamedTuple):
-    """Planner inputs broadcast to one batch shape and flattened to (n, ...) for a vmapped planner."""
-
-    q0: jax.Array
-    qd0: jax.Array
-    ball_pos: jax.Array
-    ball_vel: jax.Array
-    spin: jax.Array
-    goal: jax.Array
-    t_land: jax.Array
-    q_rest: jax.Array
-    extra: tuple
-    batch: tuple
-
-
-def flatten_inputs(
-    q0,
-    qd0,
-    ball_pos,
-    ball_vel,
-    spin,
-    goal,
-    t_land,
-    q_rest,
-    params: Params,
-    t_land_default: float,
-    extra: tuple = (),
-    extra_names: tuple[str, ...] = (),
-) -> FlatInputs:
-    """Check shapes (errors name the argument), fill defaults, broadcast to the common batch shape, flatten.
-
-    Defaults: no spin, the centre of the opponent's court as goal, ``t_land_default``, q_rest = q0.
-    ``extra`` holds further per-ball scalars (e.g. the VHP plane), named in errors by ``extra_names``.
-    Only shapes and dtypes are checked (no values are read), so this is cheap and works on tracers.
+    Returns (request, ball_ok, inputs_ok): ball_ok False where the ball's state or spin is not finite (status
+    INVALID_BALL), inputs_ok False where another input is bad (INVALID_INPUT); nothing downstream sees a NaN.
     """
-    if not isinstance(params, Params):
-        raise TypeError(f"params: expected a ttjax.Params (e.g. ttjax.load_params(path)), got {type(params).__name__}")
-    dtype = jnp.result_type(check_numeric("ball_pos", ball_pos)[1], float)
-    q0 = _as_vector("q0", q0, 7, dtype)
-    qd0 = _as_vector("qd0", qd0, 7, dtype)
-    ball_pos = _as_vector("ball_pos", ball_pos, 3, dtype)
-    ball_vel = _as_vector("ball_vel", ball_vel, 3, dtype)
-    spin = jnp.zeros(3, dtype) if spin is None else _as_vector("spin", spin, 3, dtype)
-    goal = targets.default_goal(params).astype(dtype) if goal is None else _as_vector("goal", goal, 3, dtype)
-    q_rest = q0 if q_rest is None else _as_vector("q_rest", q_rest, 7, dtype)
-    if t_land is not None:
-        check_numeric("t_land", t_land)
-    t_land = jnp.asarray(t_land_default if t_land is None else t_land, dtype)
-    names = tuple(extra_names) + tuple(f"extra[{i}]" for i in range(len(extra_names), len(extra)))
-    for name, e in zip(names, extra, strict=True):
-        check_numeric(name, e)
-    extra = tuple(jnp.asarray(e, dtype) for e in extra)
-    vectors = {"q0": q0, "qd0": qd0, "ball_pos": ball_pos, "ball_vel": ball_vel, "spin": spin, "goal": goal}
-    vectors["q_rest"] = q_rest
-    shapes = {name: v.shape[:-1] for name, v in vectors.items()}
-    batch = check_batch_shapes(
-        {**shapes, "t_land": t_land.shape, **{n: e.shape for n, e in zip(names, extra, strict=True)}}
-    )
-    n = 1
-    for d in batch:
-        n *= d
-    vec = lambda a: jnp.broadcast_to(a, batch + a.shape[-1:]).reshape((n,) + a.shape[-1:])
-    sca = lambda a: jnp.broadcast_to(a, batch).reshape(n)
-    return FlatInputs(
-        vec(q0),
-        vec(qd0),
-        vec(ball_pos),
-        vec(ball_vel),
-        vec(spin),
-        vec(goal),
-        sca(t_land),
-        vec(q_rest),
-        tuple(sca(e) for e in extra),
-        tuple(batch),
-    )
-
-
-def unflatten(tree, batch: tuple):
-    """Reshape the leading axis (n,) of every leaf of a flat planner output back to ``batch``."""
-    return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), tree)
-
-
-def flatten_like(tree, batch: tuple):
-    """Flatten the leading ``batch`` dimensions of every leaf (e.g. an ``init`` Plan) to one axis."""
-    n = 1
-    for d in batch:
-        n *= d
-    return jax.tree.map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), tree)
+    q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
+    dtype = q0.dtype
+    ball_pos, ok_p = sanitize(ball_pos, jnp.array([0.0, -4.11, -0.76], dtype))
+    ball_vel, ok_v = sanitize(ball_vel, jnp.array([0.0, 4.0, 3.84], dtype))
+    spin, ok_s = sanitize(spin, jnp.zeros(3, dtype))
+    q_rest, ok_r = sanitize(q_rest, jnp.zeros(7, dtype))
+    q0, ok_q = sanitize(q0, q_rest)
+    qd0, ok_qd = sanitize(qd0, jnp.zeros(7, dtype))
+    goal, ok_g = sanitize(goal, targets.default_goal(params).astype(dtype))
+    t_land_ok = jnp.isfinite(t_land) & (t_land > 0.05)
+    t_land = jnp.where(t_land_ok, t_land, t_land_default)
+    request = StrikeRequest(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest)
+    return request, ok_p & ok_v & ok_s, ok_r & ok_q & ok_qd & ok_g & t_land_ok
