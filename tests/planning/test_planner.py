@@ -7,6 +7,7 @@ import pytest
 
 import ttjax
 from ttjax.physics import ball, kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning import targets
 from ttjax.planning.planner import PlannerConfig, compile_planner, plan
 from ttjax.planning.players import focused
@@ -18,7 +19,7 @@ Q_CENTRE = jnp.array([0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0])
 
 
 def _after_launch(pos, vel, t=0.2):
-    pred = ball.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
+    pred = predictmod.predict(jnp.asarray(pos), jnp.asarray(vel), None, P, horizon=t)
     return pred.pos[-1], pred.vel[-1]
 
 
@@ -55,7 +56,7 @@ def test_solved_focused_plan_meets_the_racket_constraints(focused_batch):
     goal = targets.default_goal(P)
     for i in (0, 3):
         # the planner predicts an accurate integration of (9) (RK4), so check against one (RK4 at 2 ms)
-        pred = ball.predict(pos[i], vel[i], None, P, horizon=1.6, integrator="rk4")
+        pred = predictmod.predict(pos[i], vel[i], None, P, horizon=1.6, integrator="rk4")
         T = pl.T[i]
         k = int(jnp.round(T / 0.002))
         b = pred.pos[k] + (T - pred.t[k]) * pred.vel[k]
@@ -192,7 +193,7 @@ def test_hitting_window_ends_do_not_depend_on_the_sampling_step():
     for pos, vel in (BALL_A, BALL_B):
         windows = [
             strike.hitting_window(
-                ball.predict(pos, vel, None, P, dt=dt, horizon=1.6, integrator="rk4", events="table"), Q_CENTRE, P
+                predictmod.predict(pos, vel, None, P, dt=dt, horizon=1.6, integrator="rk4", events="table"), Q_CENTRE, P
             )
             for dt in (0.01, 0.0005)
         ]

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import ttjax
-from ttjax.physics import ball, kinematics
+from ttjax.physics import kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning import rest
 from ttjax.planning.players import vhp
 from ttjax.planning.types import Plan, PlanStatus
@@ -25,8 +26,8 @@ def _balls_and_points(pos, vel):
     """States 0.2 s after launch and the crossings of the VHP plane by their predicted paths."""
 
     def one(x, v):
-        x, v = (a[-1] for a in ball.predict(x, v, None, P, horizon=0.2)[1:3])
-        return x, v, vhp.plane_crossing(ball.predict(x, v, None, P, horizon=1.6, integrator="rk4"), vhp.Y_VHP, P).pos
+        x, v = (a[-1] for a in predictmod.predict(x, v, None, P, horizon=0.2)[1:3])
+        return x, v, vhp.plane_crossing(predictmod.predict(x, v, None, P, horizon=1.6, integrator="rk4"), vhp.Y_VHP, P).pos
 
     return jax.vmap(one)(pos, vel)
 

@@ -6,6 +6,7 @@ import numpy as np
 
 from ttjax.params import Params
 from ttjax.physics import ball
+from ttjax.physics import predict as predictmod
 from ttjax.planning import targets
 
 P = Params()
@@ -14,7 +15,7 @@ TOPSPIN = jnp.array([-314.0, 0.0, 0.0])
 
 def _landing_after(pos, vel, spin, t):
     # An independent integration of the flight: 2 ms symplectic Euler steps without the table.
-    _, _, _, _, (path, _) = ball._fly(pos, vel, spin, P, 0.0005, int(round(t / 0.0005)), "rk4", False, True)
+    _, _, _, _, (path, _) = predictmod.fly(pos, vel, spin, P, 0.0005, int(round(t / 0.0005)), "rk4", False, True)
     return path[-1]
 
 
@@ -40,7 +41,7 @@ def test_bvp_with_drag_differs_from_the_drag_free_closed_form():
 
 
 def test_hit_table_racket_quantities_return_the_ball_to_the_goal():
-    pred = ball.predict(jnp.array([0.0, -4.11, -0.76]), jnp.array([0.0, 4.0, 3.84]), TOPSPIN, P, horizon=1.3)
+    pred = predictmod.predict(jnp.array([0.0, -4.11, -0.76]), jnp.array([0.0, 4.0, 3.84]), TOPSPIN, P, horizon=1.3)
     coarse = pred._replace(t=pred.t[::5], pos=pred.pos[::5], vel=pred.vel[::5])
     tab = targets.hit_table(coarse, TOPSPIN, targets.default_goal(P), 0.6, P)
     k = 120  # 1.2 s, after the bounce
@@ -65,7 +66,7 @@ def _converged_newton(pos, spin, goal, t_land, steps=20, iterations=8):
     g = jnp.array([0.0, 0.0, P.ball.gravity])
 
     def one(p):
-        f = lambda o: ball.flight_for(p, o, spin, t_land, P.ball, steps)[0] - goal
+        f = lambda o: predictmod.flight_for(p, o, spin, t_land, P.ball, steps)[0] - goal
         o = (goal - p - 0.5 * g * t_land**2) / t_land
         return jax.lax.fori_loop(0, iterations, lambda _, o: o - jnp.linalg.solve(jax.jacfwd(f)(o), f(o)), o)
 
@@ -73,7 +74,7 @@ def _converged_newton(pos, spin, goal, t_land, steps=20, iterations=8):
 
 
 def _window_path(spin):
-    fly = lambda x, v, w: ball.predict(x, v, w, P, dt=0.01, horizon=1.6, integrator="rk4", events="table")
+    fly = lambda x, v, w: predictmod.predict(x, v, w, P, dt=0.01, horizon=1.6, integrator="rk4", events="table")
     return jax.jit(fly)(jnp.array([0.0, -4.11, -0.76]), jnp.array([0.0, 4.0, 3.84]), spin)
 
 

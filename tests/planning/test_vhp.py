@@ -7,6 +7,7 @@ import pytest
 
 import ttjax
 from ttjax.physics import ball, kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning import targets
 from ttjax.planning.players import vhp
 from ttjax.planning.types import PlanStatus
@@ -24,7 +25,7 @@ LAUNCH_VEL = jnp.array([[-1.08, 4.80, 3.84], [-1.05, 4.75, 3.86], [0.0, 7.0, 3.8
 
 @pytest.fixture(scope="module")
 def batch():
-    pred = jax.jit(lambda x, v: ball.predict(x, v, None, P, horizon=0.2))(LAUNCH_POS, LAUNCH_VEL)
+    pred = jax.jit(lambda x, v: predictmod.predict(x, v, None, P, horizon=0.2))(LAUNCH_POS, LAUNCH_VEL)
     # then: a NaN ball; a ball beyond the robot's base flying away (past the plane, within reach at once);
     # the nominal ball with a bad t_land
     pos = jnp.concatenate([pred.pos[:, -1], jnp.array([[jnp.nan, -3.0, -0.5], [0.0, 0.3, -0.4]]), pred.pos[:1, -1]])
@@ -52,10 +53,10 @@ def _reference(pos, vel):
     """2 ms prediction, its plane crossing and the racket targets there, for two balls."""
 
     def one(x, v):
-        pred = ball.predict(x, v, None, P, horizon=1.6, integrator="rk4")  # as the VHP predicts
+        pred = predictmod.predict(x, v, None, P, horizon=1.6, integrator="rk4")  # as the VHP predicts
         cross = vhp.plane_crossing(pred, Y, P)
         _, v_des, n_des = vhp.racket_targets(cross.pos, cross.vel, jnp.zeros(3), targets.default_goal(P), 0.6, P)
-        fine = ball.predict(x, v, None, P, dt=5e-4, horizon=1.6, integrator="rk4")
+        fine = predictmod.predict(x, v, None, P, dt=5e-4, horizon=1.6, integrator="rk4")
         after = fine.t > fine.table.time
         t_fine = fine.t[jnp.argmax(after & (fine.pos[:, 1] >= Y))]
         return pred.pos[:, 1], pred.table.time, cross.pos, v_des, n_des, t_fine
@@ -137,7 +138,7 @@ the loop's first planning ticks."""
 
 @pytest.fixture(scope="module")
 def centre():
-    pred = jax.jit(lambda x, v: ball.predict(x, v, None, P, horizon=0.1))(
+    pred = jax.jit(lambda x, v: predictmod.predict(x, v, None, P, horizon=0.1))(
         jnp.broadcast_to(CENTRE_POS, (4, 3)), CENTRE_VEL
     )
     pos, vel = pred.pos[:, -1], pred.vel[:, -1]

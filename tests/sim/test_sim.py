@@ -9,8 +9,8 @@ import pytest
 
 from ttjax import sim
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
-from ttjax.physics import kinematics
+from ttjax.physics import events, kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning.types import PlanStatus
 from ttjax.sim.outcome import Outcome
 from ttjax.sim.players import accepts_init, get_player, hold_player
@@ -81,7 +81,7 @@ def test_only_planners_take_warm_starts():
 def test_frozen_arm_flight_equals_predict(frozen_run):
     conds, result, trace = frozen_run
     assert not bool(result.hit[0]) and float(result.min_distance[0]) > 0.2
-    pred = ballmod.predict(
+    pred = predictmod.predict(
         result.init_pos[0], result.init_vel[0], conds[0].spin, Params(), dt=0.002, horizon=DURATION, integrator="rk4"
     )
     assert bool(pred.bounced)
@@ -117,7 +117,7 @@ def test_outcome_of_frozen_runs(frozen_run):
 
 def _event(occurred, time, pos):
     pos = jnp.asarray(pos, float)
-    return ballmod.Event(jnp.asarray(occurred), jnp.asarray(time, float), pos, jnp.zeros_like(pos))
+    return events.Event(jnp.asarray(occurred), jnp.asarray(time, float), pos, jnp.zeros_like(pos))
 
 
 @pytest.mark.parametrize(

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 
 from ttjax.bench.common import compile_time, median_time, report
 from ttjax.params import Params
-from ttjax.physics import ball
+from ttjax.physics import predict as predictmod
 
 
 def gun_balls(n: int, seed: int = 0) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -27,10 +27,10 @@ def run(*, out: Path, batches: Sequence[int], horizon: float, dt: float, repeats
     params = Params()
 
     def full(pos, vel, spin):
-        return ball.predict(pos, vel, spin, params, dt=dt, horizon=horizon)
+        return predictmod.predict(pos, vel, spin, params, dt=dt, horizon=horizon)
 
     def events_only(pos, vel, spin):
-        pred = ball.predict(pos, vel, spin, params, dt=dt, horizon=horizon)
+        pred = predictmod.predict(pos, vel, spin, params, dt=dt, horizon=horizon)
         return pred.table, pred.net, pred.bounced
 
     rows, results = [], []

@@ -53,9 +53,10 @@ def model_errors(trials, truth, params: Params, dt: float) -> dict[str, float]:
     """RMS and max distance (m) of each forward model's positions from the simulator's noise-free ball, at the
     true initial states, spins and parameters: the rollout (simulator stepping, racket interpolated between the
     camera frames) and the direct model (RK4 over each sample interval, ``ttjax.estimation.sysid``)."""
+    from ttjax.data.batching import pad_batch
     from ttjax.estimation import sysid
-    from ttjax.estimation.ekf import RacketSample, pad_batch
     from ttjax.estimation.rollout import predict_trials
+    from ttjax.physics.transition import RacketSample
 
     mask = np.asarray(trials.mask, bool)
     n, length = mask.shape

@@ -27,31 +27,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax.bench.common import print_table, write_record
+from ttjax.constants import GUN as GUNS
+from ttjax.constants import GUN_STD, TOPSPIN
+from ttjax.constants import INIT_POSTURES as POSTURES
 from ttjax.params import Params
-from ttjax.physics import ball
+from ttjax.physics import predict as predictmod
 from ttjax.planning import strike, targets
 from ttjax.planning.planner import PlannerConfig, compile_planner, prepare
 from ttjax.planning.types import PlanStatus
 from ttjax.planning.verify import Outcome, verify_plan
 
-GUNS = {
-    "left": ((0.4, -4.11, -0.76), (-1.08, 4.80, 3.84)),
-    "centre": ((0.0, -4.11, -0.76), (0.0, 4.00, 3.84)),
-    "right": ((-0.4, -4.11, -0.76), (1.08, 4.80, 3.84)),
-}
-"""Ball-gun mean positions and velocities of the MPI simulator (SCIENCE.md §1)."""
 
-POSTURES = {
-    "left": (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3),
-    "centre": (0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0),
-    "right": (1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3),
-}
-"""Initial postures of the MPI tests (SCIENCE.md §3), one per ball-gun side."""
-
-TOPSPIN = (-314.0, 0.0, 0.0)  # 3000 rpm about −x: topspin for a ball flying towards +y
-
-
-def gun_batch(side: str, n: int, seed: int, std: float = 0.05, delay: float = 0.2, spin=None, params=None):
+def gun_batch(side: str, n: int, seed: int, std: float = GUN_STD, delay: float = 0.2, spin=None, params=None):
     """``n`` launches from a gun side, propagated ``delay`` seconds by the model: (pos, vel, spin)."""
     params = Params() if params is None else params
     mean_p, mean_v = (jnp.asarray(m) for m in GUNS[side])
@@ -59,7 +46,7 @@ def gun_batch(side: str, n: int, seed: int, std: float = 0.05, delay: float = 0.
     pos = mean_p + std * jax.random.normal(k1, (n, 3))
     vel = mean_v + std * jax.random.normal(k2, (n, 3))
     w = jnp.zeros((n, 3)) if spin is None else jnp.broadcast_to(jnp.asarray(spin, pos.dtype), (n, 3))
-    pred = jax.jit(lambda x, v, s: ball.predict(x, v, s, params, horizon=delay))(pos, vel, w)
+    pred = jax.jit(lambda x, v, s: predictmod.predict(x, v, s, params, horizon=delay))(pos, vel, w)
     return pred.pos[:, -1], pred.vel[:, -1], w
 
 
@@ -143,7 +130,7 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     params = balls[0][7]
 
     def predict(x, v, w):
-        return ball.predict(
+        return predictmod.predict(
             x, v, w, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
         )
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from ttjax.bench.common import report
 from ttjax.params import Params
-from ttjax.physics import ball
+from ttjax.physics import predict as predictmod
 from ttjax.planning import targets, warmstart
 from ttjax.planning.planner import PlannerConfig, plan
 from ttjax.planning.players import vhp
@@ -58,7 +58,7 @@ def sample_balls(n: int, seed: int, shift=(0.0, 0.0, 0.0), std: float = STD, del
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     pos = jnp.asarray(MU_POS) + jnp.asarray(shift) + std * jax.random.normal(k1, (n, 3))
     vel = jnp.asarray(MU_VEL) + std * jax.random.normal(k2, (n, 3))
-    pred = jax.jit(lambda x, v: ball.predict(x, v, None, params, horizon=delay))(pos, vel)
+    pred = jax.jit(lambda x, v: predictmod.predict(x, v, None, params, horizon=delay))(pos, vel)
     return pred.pos[:, -1], pred.vel[:, -1]
 
 

@@ -42,11 +42,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ttjax.data.batching import pad_batch
 from ttjax.estimation import sysid
-from ttjax.estimation.ekf import pad_batch
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
-from ttjax.physics.contact import Racket, ball_tick, empty_flight
+from ttjax.physics.events import Racket, ball_tick, empty_flight, hermite
 
 __all__ = [
     "DEFAULT_ESTIMATE",
@@ -315,7 +314,7 @@ def observe(pos, vel, kink, index, frac, dt: float):
     cubic Hermite of the tick's end states (linear where the tick holds a bounce or contact)."""
     x0, x1, v0, v1 = pos[index], pos[index + 1], vel[index], vel[index + 1]
     u = frac[:, None]
-    smooth = ballmod._hermite(x0, x1, v0 * dt, v1 * dt, u)
+    smooth = hermite(x0, x1, v0 * dt, v1 * dt, u)
     return jnp.where(kink[index][:, None], x0 + u * (x1 - x0), smooth)
 
 

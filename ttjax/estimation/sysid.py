@@ -36,8 +36,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax.estimation.ekf import FilterConfig, RacketSample, fit_initial, pad_batch, trajectory_jac
+from ttjax.data.batching import pad_batch
+from ttjax.estimation.ekf import FilterConfig
+from ttjax.estimation.init_fit import fit_initial
 from ttjax.params import Params
+from ttjax.physics.transition import RacketSample, trajectory_jac
 
 __all__ = [
     "GLOBALS",
@@ -640,7 +643,7 @@ def _uncertainty(
 
 @functools.partial(jax.jit, static_argnames="dt")
 def _fine_flight(pos, vel, spin, params, dt):
-    from ttjax.physics.ball import predict
+    from ttjax.physics.predict import predict
 
     return predict(pos, vel, spin, params, dt=dt, horizon=1.2, integrator="rk4")
 

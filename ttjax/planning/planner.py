@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from ttjax.optim import constrained
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning import strike as strikemod
 from ttjax.planning import targets
 from ttjax.planning.players import defensive, focused
@@ -178,7 +178,7 @@ def prepare(
     ball_ok = ok_p & ok_v & ok_s
     inputs_ok = ok_r & ok_q & ok_qd & ok_g & t_land_ok
 
-    pred = ballmod.predict(
+    pred = predictmod.predict(
         ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
     )
     window = strikemod.hitting_window(pred, q0, params)

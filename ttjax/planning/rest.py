@@ -25,8 +25,8 @@ import jax.numpy as jnp
 
 from ttjax.optim import constrained
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning import trajectory
 from ttjax.planning.players import vhp
 from ttjax.planning.types import Plan, PlanStatus
@@ -61,7 +61,7 @@ def rest_constraint(q: jax.Array, args: tuple[jax.Array, jax.Array, Params]) -> 
     return kinematics.racket_pose(q, params.wam)[0] - point
 
 
-def path_point(pred: ballmod.Prediction, params: Params, y_plane: jax.Array | float = vhp.Y_VHP):
+def path_point(pred: predictmod.Prediction, params: Params, y_plane: jax.Array | float = vhp.Y_VHP):
     """The point of a predicted path (one ball) where it crosses y = ``y_plane`` after its legal bounce.
 
     Returns (point (3,), valid) — see ``vhp.plane_crossing``.
@@ -147,7 +147,7 @@ def with_rest_posture(
     """
 
     def one(pl: Plan, x, v, w):
-        pred = ballmod.predict(x, v, w, params, horizon=horizon, integrator="rk4")
+        pred = predictmod.predict(x, v, w, params, horizon=horizon, integrator="rk4")
         point, valid = path_point(pred, params, y_plane)
         q_rest, status = rest_posture(pl.q_f, jnp.where(valid, point, jnp.nan), params, config=config)
         ret = trajectory.cubic(pl.q_f, pl.qd_f, q_rest, jnp.zeros_like(q_rest), pl.T_rest)

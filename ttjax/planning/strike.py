@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
+from ttjax.physics import predict as predictmod
 from ttjax.planning import ik, targets, trajectory
 
 __all__ = [
@@ -161,7 +161,7 @@ def _linear_root(t0, dt, f0, f1):
     return t0 + dt * f0 / jnp.where(den != 0, den, 1.0)
 
 
-def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
+def hitting_window(pred: predictmod.Prediction, q0: jax.Array, params: Params, margin: float = 0.02) -> Window:
     """Hitting times after a legal bounce on the robot's court with the ball within reach.
 
     Valid when the ball may be struck (``ball.legal_incoming``: it bounces on the robot's court, or already
@@ -176,11 +176,11 @@ def hitting_window(pred: ballmod.Prediction, q0: jax.Array, params: Params, marg
     t = pred.t
     dt = t[1] - t[0]
     last = t.shape[0] - 1
-    bounce_ok = ballmod.legal_incoming(pred, params.table)
+    bounce_ok = predictmod.legal_incoming(pred, params.table)
     dist = jnp.linalg.norm(pred.pos - SHOULDER.astype(pred.pos.dtype), axis=-1)
     margins = jnp.stack(
         [
-            t - (ballmod.strike_after(pred) + margin),
+            t - (predictmod.strike_after(pred) + margin),
             REACH - dist,
             pred.pos[..., 2] - (params.table.z + params.ball.ball_radius),  # samples after a floor contact rest
         ],

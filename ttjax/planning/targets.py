@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from ttjax.optim.linalg import solve_unpivoted
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 
 __all__ = ["HitTable", "outgoing_velocity", "hit_table", "hit_table_window", "interpolate", "default_goal"]
 
@@ -67,7 +68,7 @@ def outgoing_velocity(
     o = (goal - pos - 0.5 * g * t_land[..., None] ** 2) / t_land[..., None] if init is None else init
 
     def land(o_, steps):
-        return ballmod.flight_for(pos, o_, spin, t_land, params.ball, steps)[0] - goal
+        return predictmod.flight_for(pos, o_, spin, t_land, params.ball, steps)[0] - goal
 
     # Forward mode over the three directions at once: the tangents ride along the batch of the flight.
     eye = jnp.eye(3, dtype=pos.dtype)
@@ -115,7 +116,7 @@ def _racket_quantities(pos, vel, spin, goal, t_land, params: Params):
 
 
 def hit_table(
-    pred: ballmod.Prediction,
+    pred: predictmod.Prediction,
     spin: jax.Array | None,
     goal: jax.Array,
     t_land: jax.Array | float,
@@ -132,7 +133,7 @@ def hit_table(
 
 
 def hit_table_window(
-    pred: ballmod.Prediction,
+    pred: predictmod.Prediction,
     spin: jax.Array | None,
     goal: jax.Array,
     t_land: jax.Array | float,

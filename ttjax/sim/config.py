@@ -19,6 +19,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
+from ttjax.constants import GUN_SIDES, GUN_STD, INIT_POSTURES, gun_mean
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.params import Params
 
@@ -41,30 +42,6 @@ MAX_TICKS = 100_000
 """Most control ticks per trial (duration / dt): a finer tick only costs run time, linear in the ticks."""
 
 Estimator = Literal["true", "ekf"]
-
-GUN_SIDES = ("left", "centre", "right")
-"""Ball gun positions of the MPI simulator (SCIENCE.md §1)."""
-
-_GUN = {
-    "left": ((0.4, -4.11, -0.76), (-1.08, 4.80, 3.84)),
-    "centre": ((0.0, -4.11, -0.76), (0.0, 4.00, 3.84)),
-    "right": ((-0.4, -4.11, -0.76), (1.08, 4.80, 3.84)),
-}
-
-INIT_POSTURES = {
-    "right": (1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3),
-    "centre": (0.0, 0.0, 0.0, 1.5, -1.75, 0.0, 0.0),
-    "left": (-1.0, 0.0, 0.0, 1.5, -1.57, 0.1, 0.3),
-}
-"""Initial WAM postures of the MPI tests (SCIENCE.md §3), rad."""
-
-
-def gun_mean(side: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """Mean ball position (m) and velocity (m/s) of the MPI ball gun on ``side`` (SCIENCE.md §1)."""
-    if side not in _GUN:
-        raise ValueError(f"gun: unknown side {side!r} (expected one of {', '.join(GUN_SIDES)})")
-    return _GUN[side]
-
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
@@ -220,8 +197,8 @@ def make_conditions(
     gun: str = "centre",
     gun_pos: tuple[float, float, float] | None = None,
     gun_vel: tuple[float, float, float] | None = None,
-    gun_pos_std: float = 0.05,
-    gun_vel_std: float = 0.05,
+    gun_pos_std: float = GUN_STD,
+    gun_vel_std: float = GUN_STD,
     topspin: float = 0.0,
     spin_known: bool = True,
     obs_noise: float = 0.0,

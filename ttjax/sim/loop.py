@@ -51,17 +51,9 @@ from ttjax.estimation import ekf as filtermod
 from ttjax.estimation.ekf import FilterState
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
-from ttjax.physics.contact import (
-    Hit,
-    Racket,
-    ball_tick,
-    classify,
-    empty_flight,
-    fly_on,
-    free_tick,
-    incoming_valid,
-    racket_of,
-)
+from ttjax.physics.contact import classify, fly_on, incoming_valid, racket_of
+from ttjax.physics.events import Flight, Hit, Racket, ball_tick, empty_flight, flight_tick
+from ttjax.physics.transition import transition
 from ttjax.planning.types import Plan, PlanStatus
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
@@ -134,7 +126,7 @@ class State(NamedTuple):
 
     tick: jax.Array
     key: jax.Array
-    flight: Any  # ttjax.physics.ball._Flight
+    flight: Flight
     spin: jax.Array
     valid: jax.Array
     hit: jax.Array
@@ -353,7 +345,7 @@ def _arm_step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv):
 
 def _fly_estimate(pos, vel, spin, cond: Conditions, dt):
     """Propagate the estimate by dt with the model physics (bounce included)."""
-    f = free_tick(empty_flight(pos, vel), 0.0, spin, cond.model, dt)
+    f = flight_tick(empty_flight(pos, vel), 0.0, spin, cond.model, dt)
     return f.pos, f.vel
 
 
@@ -421,7 +413,7 @@ def _filter_config(cond: Conditions, cfg: SimConfig) -> filtermod.FilterConfig:
 def _estimate_now(fs: FilterState, now, cond: Conditions):
     """The filter's mean flown from its time to ``now`` (the camera latency) with the model physics."""
     age = now - fs.t
-    p, v = filtermod.transition(fs.mean[:3], fs.mean[3:], fs.spin, jnp.maximum(age, 1e-9), cond.model)
+    p, v = transition(fs.mean[:3], fs.mean[3:], fs.spin, jnp.maximum(age, 1e-9), cond.model)
     keep = age > 0
     return jnp.where(keep, p, fs.mean[:3]), jnp.where(keep, v, fs.mean[3:])
 

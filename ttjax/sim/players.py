@@ -33,6 +33,7 @@ import jax.numpy as jnp
 
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning import ik, targets, trajectory
 from ttjax.planning.types import Plan, PlanStatus
 
@@ -98,12 +99,12 @@ def plane_player(
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params: Params, *, y_plane: float = -0.5
 ) -> Plan:
     """Virtual hitting plane player ([M11] §IV; [K18] §6.1) from ttjax's building blocks; see module doc."""
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2, integrator="rk4")
+    pred = predictmod.predict(ball_pos, ball_vel, spin, params, dt=0.004, horizon=1.2, integrator="rk4")
     y = pred.pos[:, 1]
-    after_bounce = pred.t > ballmod.strike_after(pred)
+    after_bounce = pred.t > predictmod.strike_after(pred)
     cross = after_bounce[:-1] & (y[:-1] < y_plane) & (y[1:] >= y_plane)
     k = jnp.argmax(cross)
-    found = jnp.any(cross) & ballmod.legal_incoming(pred, params.table)
+    found = jnp.any(cross) & predictmod.legal_incoming(pred, params.table)
     w = (y_plane - y[k]) / jnp.where(found, y[k + 1] - y[k], 1.0)
     b = pred.pos[k] + w * (pred.pos[k + 1] - pred.pos[k])
     v_in = pred.vel[k] + w * (pred.vel[k + 1] - pred.vel[k])

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints
 
 __all__ = ["objective", "residuals", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
@@ -56,7 +57,7 @@ class _Return(NamedTuple):
 
 
 def _return_vector(ball_pos, vel_out, spin, params):
-    rf = ballmod.return_events(ball_pos, vel_out, spin, params)
+    rf = predictmod.return_events(ball_pos, vel_out, spin, params)
     return jnp.concatenate(
         [
             rf.landing.pos[:2],

@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from ttjax.params import Params, WAMParams
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning import ik, targets, trajectory
 from ttjax.planning import strike as strikemod
 from ttjax.planning.planner import PlannerConfig
@@ -120,7 +121,7 @@ class Crossing(NamedTuple):
     valid: jax.Array
 
 
-def plane_crossing(pred: ballmod.Prediction, y_vhp: jax.Array | float, params: Params) -> Crossing:
+def plane_crossing(pred: predictmod.Prediction, y_vhp: jax.Array | float, params: Params) -> Crossing:
     """First crossing of y = y_VHP by the incoming ball after its bounce on the robot's court ([M11] §IV).
 
     Args:
@@ -131,8 +132,8 @@ def plane_crossing(pred: ballmod.Prediction, y_vhp: jax.Array | float, params: P
     """
     t, pos, vel = pred.t, pred.pos, pred.vel
     y = pos[:, 1]
-    bounce_ok = ballmod.legal_incoming(pred, params.table)
-    after = t[:-1] >= ballmod.strike_after(pred)
+    bounce_ok = predictmod.legal_incoming(pred, params.table)
+    after = t[:-1] >= predictmod.strike_after(pred)
     resting = pred.floor.occurred & (t[1:] > pred.floor.time)
     crosses = (y[:-1] < y_vhp) & (y[1:] >= y_vhp) & after & ~resting
     k = jnp.argmax(crosses)
@@ -281,7 +282,7 @@ def plan_one_vhp(
     ball_ok = ok_p & ok_v & ok_s
     inputs_ok = ok_r & ok_q & ok_qd & ok_g & t_land_ok & y_ok
 
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
+    pred = predictmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
     cross = plane_crossing(pred, y_vhp, params)
     strikable = strikemod.hitting_window(pred, q0, params).valid  # the optimising players' test of the ball
     _, v_des, n_des = racket_targets(cross.pos, cross.vel, spin, goal, t_land, params, vhp.model)

@@ -1,4 +1,4 @@
-"""The simulator's per-tick ball (``ttjax.physics.contact``): accurate integration of the flight (9) with its events."""
+"""The simulator's per-tick ball (``ttjax.physics.events``): accurate integration of the flight (9) with its events."""
 
 import jax
 import jax.numpy as jnp
@@ -6,21 +6,22 @@ import numpy as np
 
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
-from ttjax.physics import contact
+from ttjax.physics import events
+from ttjax.physics import predict as predictmod
 
 DT = 0.002
 FINE = 40  # reference substeps per tick: RK4 at 50 µs
 
 
 def _ticks(pos, vel, spin, params, n):
-    """The ball over n ticks of ``contact.ball_tick`` with no racket in reach: positions (n, 3), final flight."""
-    far = contact.Racket(jnp.array([0.0, 10.0, 10.0]), jnp.array([0.0, 1.0, 0.0]), jnp.zeros(3))
+    """The ball over n ticks of ``events.ball_tick`` with no racket in reach: positions (n, 3), final flight."""
+    far = events.Racket(jnp.array([0.0, 10.0, 10.0]), jnp.array([0.0, 1.0, 0.0]), jnp.zeros(3))
 
     def body(fl, k):
-        tick = contact.ball_tick(fl, jnp.zeros((), bool), k * DT, spin, far, far, True, params, DT)
+        tick = events.ball_tick(fl, jnp.zeros((), bool), k * DT, spin, far, far, True, params, DT)
         return tick.flight, tick.flight.pos
 
-    fl, path = jax.lax.scan(body, contact.empty_flight(pos, vel), jnp.arange(n))
+    fl, path = jax.lax.scan(body, events.empty_flight(pos, vel), jnp.arange(n))
     return path, fl
 
 
@@ -54,7 +55,7 @@ def test_bounce_time_and_path_match_a_fine_reference():
     params = Params()
     pos, vel, spin = jnp.array([0.0, -4.11, -0.76]), jnp.array([0.05, 4.0, 3.84]), jnp.zeros(3)
     path, fl = _ticks(pos, vel, spin, params, 600)
-    ref = ballmod.predict(pos, vel, spin, params, dt=DT / FINE, horizon=1.2, integrator="rk4")
+    ref = predictmod.predict(pos, vel, spin, params, dt=DT / FINE, horizon=1.2, integrator="rk4")
     assert bool(fl.table.occurred) and bool(ref.bounced)
     assert abs(float(fl.table.time - ref.table.time)) < 1e-4
     np.testing.assert_allclose(path, ref.pos[FINE::FINE], rtol=0, atol=5e-4)
