@@ -75,9 +75,14 @@ def nonzero(den):
     return jnp.where(jnp.abs(den) > 1e-300, den, 1.0)
 
 
-def secant_root(f0, f1):
-    """τ ∈ [0, 1] where the straight line through (0, f0) and (1, f1) crosses zero (clipped)."""
-    return jnp.clip(f0 / nonzero(f0 - f1), 0.0, 1.0)
+def secant_root(f0, f1, crosses=None):
+    """τ ∈ [0, 1] where the straight line through (0, f0) and (1, f1) crosses zero (clipped).
+
+    ``crosses`` (optional, bool): where False the denominator is replaced by 1 (τ = clip(f0)), else by
+    ``nonzero``; either way τ only matters where f changes sign.
+    """
+    den = f0 - f1
+    return jnp.clip(f0 / (nonzero(den) if crosses is None else jnp.where(crosses, den, 1.0)), 0.0, 1.0)
 
 
 def event_root(f0, f1, m0, m1, newton_steps: int = 3):
@@ -279,7 +284,7 @@ def racket_crossing(b0, b1, v0, v1, r0: Racket, r1: Racket, radius_ball, radius_
     side = jnp.where(f0 >= 0, 1.0, -1.0)
     g0, g1 = side * f0 - radius_ball, side * f1 - radius_ball
     crosses = (g0 > 0) & (g1 <= 0)
-    tau = secant_root(g0, g1)
+    tau = secant_root(g0, g1, crosses)
     b = b0 + tau * (b1 - b0)
     r = r0.pos + tau * (r1.pos - r0.pos)
     n = r0.normal + tau * (r1.normal - r0.normal)
