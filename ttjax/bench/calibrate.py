@@ -53,11 +53,12 @@ def model_errors(trials, truth, params: Params, dt: float) -> dict[str, float]:
     """RMS and max distance (m) of each forward model's positions from the simulator's noise-free ball, at the
     true initial states, spins and parameters: the rollout (simulator stepping, racket interpolated between the
     camera frames) and the direct model (RK4 over each sample interval, ``ttjax.estimation.sysid``)."""
-    from ttjax.estimation.ekf import RacketSample, pad_batch
+    from ttjax.data.batching import pad_batch
     from ttjax.estimation.parameters import NAMES, get
     from ttjax.estimation.problem import FitConfig, racket_arrays
     from ttjax.estimation.rollout import predict_trials
     from ttjax.estimation.sysid import DirectModel
+    from ttjax.physics.transition import RacketSample
 
     mask = np.asarray(trials.mask, bool)
     n, length = mask.shape

@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax.estimation.ekf import FilterConfig, fit_initial
+from ttjax.estimation.ekf import FilterConfig
+from ttjax.estimation.init_fit import fit_initial
 from ttjax.optim.least_squares import LOSSES, Options
 from ttjax.params import Params
 
@@ -117,7 +118,7 @@ def racket_arrays(trials, params: Params, strike_distance: float = 0.25):
 
 @functools.partial(jax.jit, static_argnames="config")
 def initial_states(t, pos, mask, params, config: FitConfig):
-    """Per-trial start z₀ = (b₀, ḃ₀, ω) (n, 9) from ``ttjax.estimation.ekf.fit_initial`` on the first
+    """Per-trial start z₀ = (b₀, ḃ₀, ω) (n, 9) from ``ttjax.estimation.init_fit.fit_initial`` on the first
     ``config.init.n_init`` samples (the first position at rest where that fails) and whether it worked (n,)."""
     k = config.init.n_init
     init = jax.vmap(lambda a, b, c: fit_initial(a, b, c, params, config.init))(t[:, :k], pos[:, :k], mask[:, :k])

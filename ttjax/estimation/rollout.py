@@ -9,8 +9,8 @@ forward model of a trial *is* the simulator's ball:
 
 * per trial, the nuisance z = (b₀, ḃ₀, ω) at the first sample and global θ ⊂ {C_D, ε_t, μ_t, ε_r, κ, z_T, g,
   C_L} (``ttjax.estimation.parameters.NAMES``);
-* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (``ttjax.physics.contact.ball_tick``:
-  RK4 with the in-step events, then ``ttjax.physics.contact.racket_crossing`` and ``ttjax.physics.ball.racket_contact``); the racket between its recorded
+* a ``lax.scan`` over the ticks t₀ + k·dt of exactly the loop's per-tick ball update (``ttjax.physics.events.ball_tick``:
+  RK4 with the in-step events, then ``ttjax.physics.events.racket_crossing`` and ``ttjax.physics.ball.racket_contact``); the racket between its recorded
   samples is interpolated to the ticks (cubic Hermite of the joint angles with their speeds, then the forward
   kinematics, or of the racket centre with its velocity and a normalised linear blend of the normal);
 * each observation is compared at its recorded time, interpolated inside its tick (cubic Hermite of the
@@ -43,15 +43,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax.estimation.ekf import pad_batch
+from ttjax.data.batching import pad_batch
 from ttjax.estimation.parameters import LOWER, NAMES, RACKET, UPPER, free_mask, get, resolve, with_globals
 from ttjax.estimation.problem import FitConfig, initial_states, racket_arrays
 from ttjax.estimation.report import FitResult, build_result
 from ttjax.estimation.track import RACKET_SOURCES, RacketTrack, racket_source, racket_track, tick_grid
 from ttjax.optim.least_squares import least_squares, robust_weights
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
-from ttjax.physics.contact import Racket, ball_tick, empty_flight
+from ttjax.physics import events
+from ttjax.physics.events import Racket, ball_tick, empty_flight
 
 __all__ = [
     "DEFAULT_ESTIMATE",
@@ -103,7 +103,7 @@ def observe(pos, vel, kink, index, frac, dt: float):
     cubic Hermite of the tick's end states (linear where the tick holds a bounce or contact)."""
     x0, x1, v0, v1 = pos[index], pos[index + 1], vel[index], vel[index + 1]
     u = frac[:, None]
-    smooth = ballmod._hermite(x0, x1, v0 * dt, v1 * dt, u)
+    smooth = events.hermite(x0, x1, v0 * dt, v1 * dt, u)
     return jnp.where(kink[index][:, None], x0 + u * (x1 - x0), smooth)
 
 

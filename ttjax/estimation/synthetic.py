@@ -1,4 +1,4 @@
-"""Synthetic launcher trials with known parameters, flown by ``ttjax.physics.ball.predict`` (for tests, benchmarks
+"""Synthetic launcher trials with known parameters, flown by ``ttjax.physics.predict.predict`` (for tests, benchmarks
 and the identifiability studies of docs/estimation.md). Trials recorded from the closed-loop simulator are
 ``ttjax.estimation.record``."""
 
@@ -35,7 +35,7 @@ def simulate_trials(
     racket: bool = False,
     spin_x: tuple[float, float] = (-30.0, 30.0),
 ):
-    """Synthetic launcher trials flown by ``ttjax.physics.ball.predict`` (RK4 at rate/10 steps) with known parameters.
+    """Synthetic launcher trials flown by ``ttjax.physics.predict.predict`` (RK4 at rate/10 steps) with known parameters.
 
     Balls start near (0, −4.1, −0.7) with v ≈ (·, 4–5, 3–3.8) m/s and spin ω_x ∈ ``spin_x`` (mild, so that the bounce slides and μ_t is identifiable); each bounces
     on the robot's court. Samples at ``rate`` Hz for a duration drawn from ``duration``; Gaussian ``noise``

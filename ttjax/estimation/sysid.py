@@ -1,7 +1,7 @@
 """Parameter estimation from recorded ball trials ([K18] App. A), by joint robust nonlinear least squares.
 
 One problem over all trials at once, fitted to the *raw* observations through the differentiable model of
-``ttjax.estimation.ekf.transition`` (flight (9), table rebound (10–13) and racket contact (14–16) inside the steps):
+``ttjax.physics.transition.transition`` (flight (9), table rebound (10–13) and racket contact (14–16) inside the steps):
 
 * unknowns: per trial the initial state (b₀, ḃ₀) and a constant spin ω (nuisance, 9 each), and global
   parameters: flight C_D, table μ_t, ε_t, z_T, racket κ, ε_r (g and C_L optional, fixed by default);
@@ -39,13 +39,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ttjax.data.batching import pad_batch
 from ttjax.estimation import rollout
-from ttjax.estimation.ekf import RacketSample, pad_batch, trajectory_jac
 from ttjax.estimation.parameters import LOWER, NAMES, UPPER, free_mask, get, resolve, with_globals
 from ttjax.estimation.problem import FitConfig, initial_states, racket_arrays
 from ttjax.estimation.report import FitResult, build_result
 from ttjax.optim.least_squares import least_squares
 from ttjax.params import Params
+from ttjax.physics.transition import RacketSample, trajectory_jac
 
 __all__ = ["ENGINES", "DirectModel", "fit", "fit_direct"]
 
@@ -56,7 +57,7 @@ ENGINES = ("direct", "rollout")
 @dataclasses.dataclass(frozen=True)
 class DirectModel:
     """The direct forward model of one trial (hashable: a static argument of the solver): the model positions
-    at the sample times through ``ttjax.estimation.ekf.trajectory_jac`` (``substeps`` steps of ``integrator``
+    at the sample times through ``ttjax.physics.transition.trajectory_jac`` (``substeps`` steps of ``integrator``
     per sample interval, racket contact inside the steps)."""
 
     substeps: int = 1

@@ -1,6 +1,6 @@
 """The per-ball pipeline of the optimising players (Focused and Defensive, [K18] §4.1–4.2); all of it jittable.
 
-1. predict the incoming ball over ``horizon`` (``ball.predict``: RK4 of (9) every 10 ms, the table bounce
+1. predict the incoming ball over ``horizon`` (``predict.predict``: RK4 of (9) every 10 ms, the table bounce
    (10–13) split inside the step);
 2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
 3. compute the desired racket quantities over the window (BVP (21) and inverted contact model (16));
@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from ttjax.optim import constrained
 from ttjax.params import Params
-from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning import limits, targets
 from ttjax.planning import strike as strikemod
 from ttjax.planning.players import defensive, focused
@@ -66,7 +66,7 @@ def prepare(
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
     dtype = q0.dtype
 
-    pred = ballmod.predict(
+    pred = predictmod.predict(
         ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
     )
     window = strikemod.hitting_window(pred, q0, params)

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from ttjax.optim.linalg import solve_unpivoted
 from ttjax.params import Params
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 
 __all__ = ["HitTable", "outgoing_velocity", "hit_table", "hit_table_window", "interpolate", "default_goal"]
 
@@ -67,7 +68,7 @@ def outgoing_velocity(
     o = (goal - pos - 0.5 * g * t_land[..., None] ** 2) / t_land[..., None] if init is None else init
 
     def land(o_, steps):
-        return ballmod.flight_for(pos, o_, spin, t_land, params.ball, steps)[0] - goal
+        return predictmod.flight_for(pos, o_, spin, t_land, params.ball, steps)[0] - goal
 
     # Forward mode over the three directions at once: the tangents ride along the batch of the flight.
     eye = jnp.eye(3, dtype=pos.dtype)
@@ -115,7 +116,7 @@ def _racket_quantities(pos, vel, spin, goal, t_land, params: Params):
 
 
 def hit_table(
-    pred: ballmod.Prediction,
+    pred: predictmod.Prediction,
     spin: jax.Array | None,
     goal: jax.Array,
     t_land: jax.Array | float,
@@ -124,7 +125,7 @@ def hit_table(
     """Desired outgoing velocity, racket velocity and normal at every sample of a prediction (18–21, 16).
 
     Args:
-      pred: ``ball.predict`` output for one ball (path (K, 3)) or a batch ((..., K, 3)).
+      pred: ``predict.predict`` output for one ball (path (K, 3)) or a batch ((..., K, 3)).
       spin: the ball's spin (..., 3) or None; goal: b_goal (..., 3); t_land: T_land (...), s.
     """
     out, v_des, n_des = _racket_quantities(pred.pos, pred.vel, spin, goal, t_land, params)
@@ -132,7 +133,7 @@ def hit_table(
 
 
 def hit_table_window(
-    pred: ballmod.Prediction,
+    pred: predictmod.Prediction,
     spin: jax.Array | None,
     goal: jax.Array,
     t_land: jax.Array | float,
@@ -148,7 +149,7 @@ def hit_table_window(
     held at the nearest solved sample outside the solved span.
 
     Args:
-      pred: ``ball.predict`` output (path (..., K, 3)); spin, goal, t_land: as ``hit_table``.
+      pred: ``predict.predict`` output (path (..., K, 3)); spin, goal, t_land: as ``hit_table``.
       t_lo: start of the hitting window (...), s; samples: solved samples (static, ≤ K).
     Returns:
       (table, t_max): the table on the whole grid, and the latest hitting time (...) whose interpolation

@@ -157,7 +157,7 @@ class PlannerConfig:
         launch to the robot, so 1.6 s covers planning from any instant after launch.
       dt: step of the papers' 2 ms symplectic-Euler prediction ([K18] eq. 1), s (the VHP player's).
       path_dt: prediction step of the Focused and Defensive Players, s: RK4 of (9) with the table bounce
-        (10–13) split inside the step and no other event (``ball.predict(..., integrator="rk4",
+        (10–13) split inside the step and no other event (``predict.predict(..., integrator="rk4",
         events="table")``), within 0.1 mm and 1e-8 s (bounce) of RK4 at 2 ms. The same 10 ms grid carries
         the desired racket quantities, interpolated in T.
       table_samples: samples of that grid on which the desired racket quantities (21, 16) are solved, from

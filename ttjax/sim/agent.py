@@ -35,7 +35,8 @@ import jax.numpy as jnp
 from ttjax.estimation import ekf as filtermod
 from ttjax.estimation.ekf import FilterState
 from ttjax.physics import ball as ballmod
-from ttjax.physics.contact import empty_flight, free_tick
+from ttjax.physics.events import empty_flight, flight_tick
+from ttjax.physics.transition import transition
 from ttjax.planning.players import hold
 from ttjax.planning.types import Plan, PlanStatus, StrikeRequest
 from ttjax.sim import gun as gunmod
@@ -188,7 +189,7 @@ def camera(cam: Camera, tick: jax.Array, b1, v1, cond: Conditions, cfg: SimConfi
 
 def _fly_estimate(pos, vel, spin, cond: Conditions, dt):
     """Propagate the estimate by dt with the model physics (bounce included)."""
-    f = free_tick(empty_flight(pos, vel), 0.0, spin, cond.model, dt)
+    f = flight_tick(empty_flight(pos, vel), 0.0, spin, cond.model, dt)
     return f.pos, f.vel
 
 
@@ -237,7 +238,7 @@ def _filter_config(cond: Conditions, cfg: SimConfig) -> filtermod.FilterConfig:
 def _estimate_now(fs: FilterState, now, cond: Conditions):
     """The filter's mean flown from its time to ``now`` (the camera latency) with the model physics."""
     age = now - fs.t
-    p, v = filtermod.transition(fs.mean[:3], fs.mean[3:], fs.spin, jnp.maximum(age, 1e-9), cond.model)
+    p, v = transition(fs.mean[:3], fs.mean[3:], fs.spin, jnp.maximum(age, 1e-9), cond.model)
     keep = age > 0
     return jnp.where(keep, p, fs.mean[:3]), jnp.where(keep, v, fs.mean[3:])
 

@@ -6,8 +6,8 @@ of one trial (the loop vmaps them). ``step`` takes an ``ArmCommand`` from the ro
 (``ttjax.sim.agent``): the torque of the tracking controller, or, with a kinematic arm, the tracked joint
 state itself. The ball (docs/models.md; [K18] §6):
 
-* ``ttjax.physics.contact.ball_tick``: RK4 of (9) with table, net and floor events inside the tick (the event
-  machinery of ``ttjax.physics.ball.predict``), then the racket contact (14–16) if the ball reaches the
+* ``ttjax.physics.events.ball_tick``: RK4 of (9) with table, net and floor events inside the tick (the event
+  machinery of ``ttjax.physics.predict.predict``), then the racket contact (14–16) if the ball reaches the
   racket face during the tick: the contact set (42) is tested at the crossing time of the ball's signed
   distance to the racket plane, interpolated between ticks, so fast balls cannot tunnel through the racket.
   ``ttjax.planning.verify`` executes plans with the same function, so both meet the same ball.
@@ -22,7 +22,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ttjax.physics.contact import Hit, Racket, ball_tick, empty_flight, incoming_valid, racket_of
+from ttjax.physics.contact import incoming_valid, racket_of
+from ttjax.physics.events import Hit, Racket, ball_tick, empty_flight
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
 

@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from ttjax.params import Params, WAMParams
 from ttjax.physics import ball as ballmod
+from ttjax.physics import predict as predictmod
 from ttjax.planning import ik, inputs, limits, targets, trajectory
 from ttjax.planning import strike as strikemod
 from ttjax.planning.strike import EFFORT_SCALE, REACH, SHOULDER
@@ -115,19 +116,19 @@ class Crossing(NamedTuple):
     valid: jax.Array
 
 
-def plane_crossing(pred: ballmod.Prediction, y_vhp: jax.Array | float, params: Params) -> Crossing:
+def plane_crossing(pred: predictmod.Prediction, y_vhp: jax.Array | float, params: Params) -> Crossing:
     """First crossing of y = y_VHP by the incoming ball after its bounce on the robot's court ([M11] §IV).
 
     Args:
-      pred: ``ball.predict`` of one ball (path (K, 3)).
+      pred: ``predict.predict`` of one ball (path (K, 3)).
       y_vhp: the plane, m.
     Returns:
       ``Crossing``; time, pos and vel are finite also when ``valid`` is False.
     """
     t, pos, vel = pred.t, pred.pos, pred.vel
     y = pos[:, 1]
-    bounce_ok = ballmod.legal_incoming(pred, params.table)
-    after = t[:-1] >= ballmod.strike_after(pred)
+    bounce_ok = predictmod.legal_incoming(pred, params.table)
+    after = t[:-1] >= predictmod.strike_after(pred)
     resting = pred.floor.occurred & (t[1:] > pred.floor.time)
     crosses = (y[:-1] < y_vhp) & (y[1:] >= y_vhp) & after & ~resting
     k = jnp.argmax(crosses)
@@ -244,7 +245,7 @@ def plan_one(
     y_vhp = jnp.where(y_ok, y_vhp, Y_VHP)
     inputs_ok = inputs_ok & y_ok
 
-    pred = ballmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
+    pred = predictmod.predict(ball_pos, ball_vel, spin, params, dt=config.dt, horizon=config.horizon, integrator="rk4")
     cross = plane_crossing(pred, y_vhp, params)
     strikable = strikemod.hitting_window(pred, q0, params).valid  # the optimising players' test of the ball
     _, v_des, n_des = racket_targets(cross.pos, cross.vel, spin, goal, t_land, params, vhp.model)
