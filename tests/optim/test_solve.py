@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ttjax.optim.batch import solve_many
 from ttjax.optim.constrained import Multipliers, Solution, SolverConfig, Status, solve
 
 CONFIG = SolverConfig(max_iterations=100, grad_tol=1e-10, feasibility_tol=1e-10)
@@ -306,6 +307,34 @@ def test_vmap_equals_loop():
             looped, other = looped[:5], other[:5]  # x, status, cost and violations
         for a, b in zip(jax.tree.leaves(looped), jax.tree.leaves(other), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-12, err_msg=label)
+
+
+@pytest.mark.parametrize("lanes, steps", [(3, 2), (1, 5), (len(ROWS), 1000)])
+def test_refilled_lanes_equal_the_batch(lanes, steps):
+    """``solve_many`` (lanes refilled between rounds of a few iterations) gives every problem the solution
+    the plain batched solve gives it: same statuses and iteration counts, x and multipliers to rounding."""
+    x0, args, bounds, valid = batch()
+    mult = cold_multipliers(len(ROWS))
+    got = jax.tree.map(np.asarray, solve_many(
+        objective, x0, args, eq=equalities, ineq=inequalities, bounds=bounds, config=CONFIG, multipliers=mult,
+        valid=valid, lanes=lanes, steps=steps,
+    ))  # fmt: skip
+    ref = jax.tree.map(np.asarray, zoo())
+    np.testing.assert_array_equal(got.status, ref.status)
+    keep = [i for i, label in enumerate(LABELS) if label != "infeasible"]  # see test_vmap_equals_loop
+    np.testing.assert_array_equal(got.iterations[keep], ref.iterations[keep])
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_allclose(a[keep], b[keep], rtol=1e-10, atol=1e-12)
+
+
+def test_refilled_lanes_reject_bad_arguments():
+    x0, args, bounds, valid = batch()
+    with pytest.raises(ValueError, match="x0: expected a batch"):
+        solve_many(objective, x0[0], args, eq=equalities, config=CONFIG)
+    with pytest.raises(ValueError, match="steps"):
+        solve_many(objective, x0, args, eq=equalities, config=CONFIG, steps=0)
+    with pytest.raises(ValueError, match="lanes"):
+        solve_many(objective, x0, args, eq=equalities, config=CONFIG, lanes=0)
 
 
 def test_warm_start():

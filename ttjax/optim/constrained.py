@@ -75,7 +75,7 @@ import jax.numpy as jnp
 from jax import lax
 from jax.typing import ArrayLike
 
-__all__ = ["Status", "SolverConfig", "Multipliers", "Solution", "solve"]
+__all__ = ["Status", "SolverConfig", "Multipliers", "Solution", "SolverState", "solve", "init", "run", "result", "finished"]
 
 Objective = Callable[[jax.Array, Any], jax.Array]
 Constraint = Callable[[jax.Array, Any], jax.Array]
@@ -610,54 +610,24 @@ def _step(state: _State, evaluate, lower, upper, config: SolverConfig, values=No
 # Public API --------------------------------------------------------------------------------------------
 
 
-@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "residuals", "config"))
-def solve(
-    objective: Objective,
-    x0: ArrayLike,
-    args: Any = None,
-    *,
-    eq: Constraint | None = None,
-    ineq: Constraint | None = None,
-    residuals: Constraint | None = None,
-    bounds: tuple[ArrayLike, ArrayLike] | None = None,
-    config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
-    multipliers: Multipliers | None = None,
-    valid: ArrayLike = True,
-) -> Solution:
-    """Minimise objective(x, args) + ½‖residuals(x, args)‖² subject to eq(x, args) = 0, ineq(x, args) ≤ 0
-    and bounds on x.
+class SolverState(NamedTuple):
+    """A solve in progress (``init`` → ``run`` → ``result``), so that a driver can interrupt and resume it
+    (``solve_many``). For a batch every leaf gains the batch dimensions.
 
-    One problem per call; ``jax.vmap`` it over a batch (x0, args, bounds, multipliers, valid may all be
-    batched). The callables are static: pass the same function objects across calls to reuse the
-    compilation.
-
-    Args:
-      objective: f(x, args) → scalar.
-      x0: initial guess, (n,); clipped into the bounds.
-      args: any pytree of data passed to the callables (e.g. the ball's strike problem).
-      eq: c_eq(x, args) → (m_eq,), or None.
-      ineq: c_in(x, args) → (m_in,), ≤ 0 when satisfied, or None.
-      residuals: r(x, args) → (m_r,), least-squares terms added to the objective as ½‖r‖², or None. With
-        ``config.hessian="structured"`` they get Gauss–Newton curvature: put the expensive, nearly
-        zero-residual penalty terms here and keep ``objective`` cheap to differentiate twice.
-      bounds: (lower, upper), each (n,) (±inf allowed), or None.
-      config: ``SolverConfig``.
-      multipliers: ``Multipliers`` of a previous solve of a similar problem (warm start), or None.
-      valid: False marks the problem invalid (status INVALID, no iterations), e.g. a ball out of reach.
-
-    Returns:
-      ``Solution``; every leaf is finite, except that an INVALID problem reports cost and violations as inf
-      (x is then the finite part of x0, clipped into the bounds, and the multipliers are zero).
+    Attributes:
+      args: the problem's data (the ``args`` of the callables).
+      lower, upper: the box, (n,).
+      iterate: the iteration's internal state (point, multipliers, penalty, radius, counters).
     """
-    x0 = jnp.asarray(x0)
-    if not jnp.issubdtype(x0.dtype, jnp.floating):
-        x0 = x0.astype(float)
-    if x0.ndim != 1:
-        raise ValueError(f"x0: expected a vector of shape (n,), got shape {x0.shape}; vmap solve for batches")
-    dtype, n = x0.dtype, x0.shape[0]
 
-    if config.hessian not in HESSIANS:
-        raise ValueError(f"config.hessian: expected one of {', '.join(HESSIANS)}, got {config.hessian!r}")
+    args: Any
+    lower: jax.Array
+    upper: jax.Array
+    iterate: _State
+
+
+def _callables(objective, eq, ineq, residuals, args, dtype):
+    """f, (r, c_eq, c_in), their union and the merit's values, for the problem's ``args``."""
 
     def fobj(x):
         f = jnp.asarray(objective(x, args), dtype)
@@ -679,10 +649,33 @@ def solve(
         f, r, h, g = fc(x)
         return f + 0.5 * _mm(r, r), h, g
 
-    if config.hessian == "exact":
-        evaluate = partial(_evaluate, fc)
-    else:
-        evaluate = lambda x, lam, mu, rho: _evaluate_structured(fobj, fres, x)
+    return fobj, fres, fc, values
+
+
+def init(
+    objective: Objective,
+    x0: ArrayLike,
+    args: Any = None,
+    *,
+    eq: Constraint | None = None,
+    ineq: Constraint | None = None,
+    residuals: Constraint | None = None,
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+    multipliers: Multipliers | None = None,
+    valid: ArrayLike = True,
+) -> SolverState:
+    """The state of a solve before its first iteration (arguments as for ``solve``); nothing is evaluated
+    yet except the constraints' shapes."""
+    x0 = jnp.asarray(x0)
+    if not jnp.issubdtype(x0.dtype, jnp.floating):
+        x0 = x0.astype(float)
+    if x0.ndim != 1:
+        raise ValueError(f"x0: expected a vector of shape (n,), got shape {x0.shape}; vmap solve for batches")
+    dtype, n = x0.dtype, x0.shape[0]
+    if config.hessian not in HESSIANS:
+        raise ValueError(f"config.hessian: expected one of {', '.join(HESSIANS)}, got {config.hessian!r}")
+    _, _, fc, _ = _callables(objective, eq, ineq, residuals, args, dtype)
 
     if bounds is None:
         lower, upper = jnp.full(n, -jnp.inf, dtype), jnp.full(n, jnp.inf, dtype)
@@ -737,17 +730,50 @@ def solve(
         done=~ok,
         ok=ok,
     )
-    state = lax.while_loop(
-        lambda s: ~s.done & (s.k <= config.max_iterations),
-        lambda s: _step(s, evaluate, lower, upper, config, values),
-        state,
+    return SolverState(args=args, lower=lower, upper=upper, iterate=state)
+
+
+def finished(state: SolverState, config: SolverConfig) -> jax.Array:
+    """Whether a solve has stopped: converged, failed for good, or its budget is spent."""
+    return state.iterate.done | (state.iterate.k > config.max_iterations)
+
+
+def run(
+    objective: Objective,
+    state: SolverState,
+    *,
+    eq: Constraint | None = None,
+    ineq: Constraint | None = None,
+    residuals: Constraint | None = None,
+    config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+    steps: int | None = None,
+) -> SolverState:
+    """Iterate a solve until it is ``finished``, or for at most ``steps`` more iterations."""
+    dtype = state.lower.dtype
+    fobj, fres, fc, values = _callables(objective, eq, ineq, residuals, state.args, dtype)
+    if config.hessian == "exact":
+        evaluate = partial(_evaluate, fc)
+    else:
+        evaluate = lambda x, lam, mu, rho: _evaluate_structured(fobj, fres, x)
+    k_stop = state.iterate.k + (config.max_iterations + 1 if steps is None else steps)
+    it = lax.while_loop(
+        lambda s: ~s.done & (s.k <= config.max_iterations) & (s.k < k_stop),
+        lambda s: _step(s, evaluate, state.lower, state.upper, config, values),
+        state.iterate,
     )
-    ok = state.ok
-    p = state.point
-    grad, _ = _model(p, state.lam, state.mu, state.rho, state.curv)
-    stat, viol, compl = _kkt(p, grad, state.lam, state.mu, state.rho, lower, upper)
+    return state._replace(iterate=it)
+
+
+def result(state: SolverState, config: SolverConfig = SolverConfig()) -> Solution:  # noqa: B008
+    """The ``Solution`` of a finished solve (of an unfinished one: its status as if the budget were spent)."""
+    it, lower, upper = state.iterate, state.lower, state.upper
+    ok = it.ok
+    p = it.point
+    dtype = p.x.dtype
+    grad, _ = _model(p, it.lam, it.mu, it.rho, it.curv)
+    stat, viol, compl = _kkt(p, grad, it.lam, it.mu, it.rho, lower, upper)
     converged = (stat <= config.grad_tol) & (viol <= config.feasibility_tol) & (compl <= config.feasibility_tol)
-    w_h, w_g = _weights(p.h, p.g, state.lam, state.mu, state.rho)
+    w_h, w_g = _weights(p.h, p.g, it.lam, it.mu, it.rho)
     status = jnp.where(
         ~ok,
         Status.INVALID,
@@ -764,7 +790,7 @@ def solve(
     mult = Multipliers(
         eq=jnp.where(ok, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), 0.0),
         ineq=jnp.where(ok, jnp.minimum(w_g, config.multiplier_max), 0.0),
-        penalty=jnp.where(ok, state.rho, config.penalty).astype(dtype),
+        penalty=jnp.where(ok, it.rho, config.penalty).astype(dtype),
     )
     inf = jnp.asarray(jnp.inf, dtype)
     return Solution(
@@ -773,6 +799,50 @@ def solve(
         cost=jnp.where(ok, finite_or_inf(p.f), inf),
         eq_violation=jnp.where(ok, finite_or_inf(jnp.max(jnp.abs(p.h), initial=0.0)), inf),
         ineq_violation=jnp.where(ok, finite_or_inf(jnp.maximum(jnp.max(p.g, initial=0.0), 0.0)), inf),
-        iterations=jnp.maximum(state.k - 1, 0),
+        iterations=jnp.maximum(it.k - 1, 0),
         multipliers=mult,
     )
+
+
+@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "residuals", "config"))
+def solve(
+    objective: Objective,
+    x0: ArrayLike,
+    args: Any = None,
+    *,
+    eq: Constraint | None = None,
+    ineq: Constraint | None = None,
+    residuals: Constraint | None = None,
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+    multipliers: Multipliers | None = None,
+    valid: ArrayLike = True,
+) -> Solution:
+    """Minimise objective(x, args) + ½‖residuals(x, args)‖² subject to eq(x, args) = 0, ineq(x, args) ≤ 0
+    and bounds on x.
+
+    One problem per call; ``jax.vmap`` it over a batch (x0, args, bounds, multipliers, valid may all be
+    batched), or use ``solve_many`` for large batches of problems whose iteration counts differ. The
+    callables are static: pass the same function objects across calls to reuse the compilation.
+
+    Args:
+      objective: f(x, args) → scalar.
+      x0: initial guess, (n,); clipped into the bounds.
+      args: any pytree of data passed to the callables (e.g. the ball's strike problem).
+      eq: c_eq(x, args) → (m_eq,), or None.
+      ineq: c_in(x, args) → (m_in,), ≤ 0 when satisfied, or None.
+      residuals: r(x, args) → (m_r,), least-squares terms added to the objective as ½‖r‖², or None. With
+        ``config.hessian="structured"`` they get Gauss–Newton curvature: put the expensive, nearly
+        zero-residual penalty terms here and keep ``objective`` cheap to differentiate twice.
+      bounds: (lower, upper), each (n,) (±inf allowed), or None.
+      config: ``SolverConfig``.
+      multipliers: ``Multipliers`` of a previous solve of a similar problem (warm start), or None.
+      valid: False marks the problem invalid (status INVALID, no iterations), e.g. a ball out of reach.
+
+    Returns:
+      ``Solution``; every leaf is finite, except that an INVALID problem reports cost and violations as inf
+      (x is then the finite part of x0, clipped into the bounds, and the multipliers are zero).
+    """
+    fns = dict(eq=eq, ineq=ineq, residuals=residuals)
+    state = init(objective, x0, args, **fns, bounds=bounds, config=config, multipliers=multipliers, valid=valid)
+    return result(run(objective, state, **fns, config=config), config)
