@@ -1,4 +1,4 @@
-"""Parameter pytrees: defaults from SCIENCE.md, file round trips, and errors that name the field."""
+"""Parameter pytrees: defaults from docs/models.md#parameters, file round trips, and errors that name the field."""
 
 import dataclasses
 

@@ -4,7 +4,7 @@ One place for every constant: the ball model ([K18] §3.1, Table A.3), the table
 Barrett WAM (link constants, limits, racket offset). Every field is a pytree *leaf*, so a ``Params`` passes
 through ``jit`` as data and can be differentiated (system identification fits ``BallParams`` by gradient).
 
-Frame (SCIENCE.md §1, used everywhere in ttjax): origin at the WAM base, **x** across the table (along the
+Frame (docs/frame.md#axes, used everywhere in ttjax): origin at the WAM base, **x** across the table (along the
 net), **y** along the table with the opponent at negative y (an incoming ball has v_y > 0), **z** up. SI units
 throughout: metres, seconds, radians, kilograms, newton-metres.
 
@@ -55,7 +55,7 @@ def _pytree(cls):
 class BallParams:
     """Ball flight, table rebound and racket contact model ([K18] eqs. 9–16).
 
-    Defaults are the values fitted to real data in [K18] Table A.3; the radii from SCIENCE.md §1.
+    Defaults are the values fitted to real data in [K18] Table A.3; the radii from docs/models.md#parameters.
 
     Attributes:
       drag: C_D in b̈ = g − C_D‖ḃ‖ḃ + C_L ω×ḃ (eq. 9), 1/m.
@@ -84,7 +84,7 @@ class BallParams:
 
 @_pytree
 class TableParams:
-    """Table, net and floor geometry in the robot-base frame (SCIENCE.md §1).
+    """Table, net and floor geometry in the robot-base frame (docs/robot.md#racket).
 
     Attributes:
       width: w_T, extent along x, m.
@@ -122,7 +122,7 @@ class TableParams:
 
 @_pytree
 class WAMParams:
-    """Barrett WAM kinematic constants and limits (SCIENCE.md §3).
+    """Barrett WAM kinematic constants and limits (docs/robot.md#link-constants).
 
     Joint-space tuples have 7 entries, joint 1 first. Position limits already include the 0.05 rad slack of
     the MPI setup.

@@ -1,6 +1,6 @@
 """Regenerate ``ttjax/data/example_trials.csv``, the synthetic fixture of ``ttjax.data.trials.example_trials_path``.
 
-Five balls from the MPI simulator's centre ball gun (SCIENCE.md §1: position (0, −4.11, −0.76), velocity about
+Five balls from the MPI simulator's centre ball gun (docs/frame.md#ball-guns: position (0, −4.11, −0.76), velocity about
 (0, 4.00, 3.84) m/s) fly with gravity and quadratic drag b̈ = g − C_D‖ḃ‖ḃ (no spin), bounce once on the
 robot's half of the table with the MPI code's per-axis rebound factors (x 0.68, y 0.72, z −0.88), and are
 sampled at 60 Hz from launch for about one second with 5 mm Gaussian noise per coordinate. Deterministic:

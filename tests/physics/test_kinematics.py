@@ -1,4 +1,4 @@
-"""Tests of ttjax.physics.kinematics: MPI reference vectors (SCIENCE.md §3), Jacobians, batching, transforms."""
+"""Tests of ttjax.physics.kinematics: MPI reference vectors (docs/robot.md#chain), Jacobians, batching, transforms."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Tests of ttjax/scenes/*.xml and ttjax.physics.scene: loading (MuJoCo, MJX), agreement with ttjax.physics.kinematics, limits,
-masses, and free flight of the ball with MuJoCo contacts off (SCIENCE.md §1, §3)."""
+masses, and free flight of the ball with MuJoCo contacts off (docs/robot.md#mujoco-scene)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from ttjax.physics import kinematics as K
 from ttjax.physics import scene
 
 WAM = WAMParams()
-# The MPI test postures of SCIENCE.md §3: right, centre, left.
+# The MPI test postures of docs/frame.md#initial-postures: right, centre, left.
 POSTURES = np.array(
     [
         [1.0, -0.2, -0.1, 1.8, -1.57, 0.1, 0.3],

@@ -14,7 +14,7 @@ from ttjax.physics import predict as predictmod
 
 
 def gun_balls(n: int, seed: int = 0) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """``n`` balls from the centre ball gun of SCIENCE.md §1 with 0.05 std on position and velocity."""
+    """``n`` balls from the centre ball gun of docs/frame.md#ball-guns with 0.05 std on position and velocity."""
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     pos = jnp.array([0.0, -4.11, -0.76], dtype) + 0.05 * jax.random.normal(k1, (n, 3), dtype)

@@ -133,7 +133,7 @@ def bench_fit(
 @bench_app.command("table2")
 def bench_table2(
     out: Path = _OUT,
-    balls: int = typer.Option(200, help="Balls b_init ~ N(mu, 0.1^2 I), mu = left gun (SCIENCE.md §1)."),
+    balls: int = typer.Option(200, help="Balls b_init ~ N(mu, 0.1^2 I), mu = left gun (docs/frame.md#ball-guns)."),
     players: str = typer.Option("vhp,focused,defensive", help="Comma-separated players (vhp: y = -0.7..-0.4)."),
     library_balls: int = typer.Option(1000, help="k-NN warm-start library size per player (0 to skip)."),
     shifts: str = typer.Option("0.2,0.4", help="Shifts of the test mean x, m (Fig. 7b)."),

@@ -1,6 +1,6 @@
 """Forward kinematics of the hanging 7-DoF Barrett WAM: racket pose, normal, velocity and Jacobians.
 
-The chain is the MPI Tübingen one of SCIENCE.md §3 ([M11], [K18]): a base rotation diag(1, −1, −1) (the arm
+The chain is the MPI Tübingen one of docs/robot.md#chain ([M11], [K18]): a base rotation diag(1, −1, −1) (the arm
 hangs, base rotated by π about x), seven joint transforms T_i = [A_i Rz(q_i) | t_i] that each rotate about
 the local z axis of their frame, and a fixed racket offset (0, 0, racket_offset) along the last local z.
 The racket centre is the translation of the full product and the racket normal is the **second column**
@@ -45,13 +45,13 @@ Array = jax.Array
 NUM_JOINTS = 7
 """Joints of the WAM; ``q`` arrays have this many entries on their last axis."""
 
-# Rotation pattern of each joint transform in SCIENCE.md §3: "z" is a plain Rz(q) (joint 1); "minus" and
+# Rotation pattern of each joint transform in docs/robot.md#chain: "z" is a plain Rz(q) (joint 1); "minus" and
 # "plus" are Ry(∓π/2) Rz(q), the alternating quarter turns between consecutive joint axes (joints 2–7).
 _PATTERNS = ("z", "minus", "plus", "minus", "plus", "minus", "plus")
 
 
 class RacketState(NamedTuple):
-    """Racket pose and its rate of change in the robot-base frame (SCIENCE.md §1, §3).
+    """Racket pose and its rate of change in the robot-base frame (docs/robot.md#racket).
 
     Attributes:
       pos: racket centre, (..., 3), m.
@@ -79,7 +79,7 @@ def _as_joints(q: Array, name: str = "q") -> Array:
 
 
 def _joint_rotation(pattern: str, qi: Array) -> Array:
-    """Rotation of one joint transform (SCIENCE.md §3 table), (..., 3, 3) for joint angles ``qi`` (...)."""
+    """Rotation of one joint transform (docs/robot.md#chain table), (..., 3, 3) for joint angles ``qi`` (...)."""
     c, s = jnp.cos(qi), jnp.sin(qi)
     zero, one = jnp.zeros_like(c), jnp.ones_like(c)
     if pattern == "z":
@@ -106,7 +106,7 @@ def _joint_offsets(wam: WAMParams, dtype) -> tuple[Array, ...]:
 
 
 def link_frames(q: Array, wam: WAMParams | None = None) -> tuple[Array, Array]:
-    """Origins and orientations of the nine frames of the chain (SCIENCE.md §3).
+    """Origins and orientations of the nine frames of the chain (docs/robot.md#chain).
 
     Frame 0 is the base (the mount, at the origin, rotated by π about x), frame i = 1…7 is the frame after
     joint i (its z axis is joint i's axis, its origin lies on that axis), frame 8 is the racket.

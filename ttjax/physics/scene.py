@@ -1,8 +1,8 @@
 """Locating and loading the MuJoCo scene (``ttjax/scenes/scene.xml``, ``ttjax/scenes/wam.xml``) and finding its parts.
 
-The scene is the hanging Barrett WAM of SCIENCE.md §3, built from the same kinematic chain as
+The scene is the hanging Barrett WAM of docs/robot.md#mujoco-scene, built from the same kinematic chain as
 :mod:`ttjax.physics.kinematics` (its site ``racket_center`` coincides with the racket centre, the site's local z axis
-is the racket normal), plus the table, net, floor and ball of SCIENCE.md §1. The XML files document their
+is the racket normal), plus the table, net, floor and ball of docs/frame.md#table. The XML files document their
 sources and contact settings; this module only finds them and maps names to MuJoCo indices, so a simulator
 never hard-codes an address.
 

@@ -8,8 +8,8 @@
 5. solve the player's constrained problem with ``ttjax.optim.constrained`` (augmented Lagrangian);
 6. check the joint limits densely along strike and return and set the per-ball status.
 
-Steps 1–4 are ``prepare``, 5–6 ``solve_prepared``: ``ttjax.planning.planner`` compiles them as two stages
-for batches. ``plan_one`` is both, the ``PlanFn`` of the registry's "focused" and "defensive" players.
+Steps 1–4 are ``prepare``, 5–6 ``solve_prepared`` (``solver_call`` + ``finish``): ``ttjax.planning.planner``
+compiles them as stages for batches, and solves large batches in refilled lanes (``ttjax.optim.batch``). ``plan_one`` is both, the ``PlanFn`` of the registry's "focused" and "defensive" players.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from ttjax.planning import strike as strikemod
 from ttjax.planning.players import defensive, focused
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
-__all__ = ["PROBLEMS", "Prepared", "prepare", "solve_prepared", "plan_one"]
+__all__ = ["PROBLEMS", "Prepared", "SolverCall", "prepare", "solver_call", "finish", "solve_prepared", "plan_one"]
 
 PROBLEMS = {
     "focused": (focused.objective, None, focused.equalities, focused.inequalities),
@@ -102,32 +102,31 @@ def prepare(
     return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
 
 
-def solve_prepared(
-    prep: Prepared,
-    player: str = "focused",
-    config: PlannerConfig = PlannerConfig(),  # noqa: B008
-) -> Plan:
-    """Steps 5–6 for one ball: solve the player's problem ("focused" or "defensive", ``PROBLEMS``) and set the
-    status (dense limit check)."""
-    problem = prep.problem
+class SolverCall(NamedTuple):
+    """The static half of step 5 for a player: the problem's callables and the solver's configuration."""
+
+    objective: object
+    residuals: object
+    eq: object
+    ineq: object
+    config: constrained.SolverConfig
+
+
+def solver_call(player: str, config: PlannerConfig) -> SolverCall:
+    """The player's problem ("focused" or "defensive", ``PROBLEMS``) and its solver settings."""
     objective, residuals, eq, ineq = PROBLEMS[player]
     solver_config = dataclasses.replace(config.solver, hessian=config.focused_hessian)
     if player == "defensive":
         solver_config = dataclasses.replace(
             config.solver, max_iterations=config.defensive_iterations, hessian=config.defensive_hessian
         )
-    sol = constrained.solve(
-        objective,
-        prep.x0,
-        problem,
-        eq=eq,
-        ineq=ineq,
-        residuals=residuals,
-        bounds=strikemod.bounds(problem),
-        config=solver_config,
-        multipliers=prep.multipliers,
-        valid=prep.valid,
-    )
+    return SolverCall(objective, residuals, eq, ineq, solver_config)
+
+
+def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> Plan:
+    """Step 6 for one ball: the ``Plan`` of a solution, its status set by the solver's status and the dense
+    limit check along strike and return."""
+    problem = prep.problem
     x, x_finite = strikemod.sanitize(sol.x, prep.x0)
     q_f, qd_f, T = strikemod.split(x)
     finite_or_inf = lambda a: jnp.where(jnp.isfinite(a), a, jnp.inf)
@@ -170,6 +169,28 @@ def solve_prepared(
         ),
     )
     return result._replace(status=status.astype(jnp.int32))
+
+
+def solve_prepared(
+    prep: Prepared,
+    player: str = "focused",
+    config: PlannerConfig = PlannerConfig(),  # noqa: B008
+) -> Plan:
+    """Steps 5–6 for one ball: solve the player's problem (``solver_call``) and ``finish`` the plan."""
+    call = solver_call(player, config)
+    sol = constrained.solve(
+        call.objective,
+        prep.x0,
+        prep.problem,
+        eq=call.eq,
+        ineq=call.ineq,
+        residuals=call.residuals,
+        bounds=strikemod.bounds(prep.problem),
+        config=call.config,
+        multipliers=prep.multipliers,
+        valid=prep.valid,
+    )
+    return finish(prep, sol, config)
 
 
 def plan_one(

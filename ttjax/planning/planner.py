@@ -6,8 +6,11 @@ jittable); ``get_player`` maps a name to it: "focused" and "defensive" ([K18] §
 ``players.vhp``), "hold" (never moves, ``players.hold``). The closed loop (``ttjax.sim``) and this module's
 batched API use the same players.
 
-Batches: the optimising players run in two jitted stages (prediction and set-up, then the solve), which
-compile separately — much faster than one large program, and the first is shared by both players; the VHP
+Batches: the optimising players run in jitted stages (prediction and set-up, then the solve), which compile
+separately — much faster than one large program, and the first is shared by both players. A batch larger
+than ``PlannerConfig.lanes`` is solved in refilled lanes (``ttjax.optim.batch.solve_many``), so it costs
+about the sum of its balls' iterations rather than its slowest ball's times the batch size; a ball's plan is
+the one a plain batched solve gives, up to the rounding of batched arithmetic at another width. The VHP
 player is one vmapped program (``players.vhp.plan_vhp``, its plane traced).
 
 Ahead-of-time compilation for a robot loop: ``compile_planner(batch, player=...)`` returns a compiled function
@@ -23,8 +26,9 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
+from ttjax.optim import batch as batchmod
 from ttjax.params import Params
-from ttjax.planning import inputs, pipeline
+from ttjax.planning import inputs, pipeline, strike
 from ttjax.planning.pipeline import Prepared
 from ttjax.planning.players import hold, vhp
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, Player, StrikeRequest
@@ -147,9 +151,57 @@ def _solve_flat(prep: Prepared, params: Params, *, player: str, config: PlannerC
     return jax.vmap(fn)(prep)
 
 
+@jax.jit
+def _lane_problem(prep: Prepared, params: Params):
+    """The batch's strike problems with the shared parameters broadcast to every ball, and their bounds."""
+    n = prep.x0.shape[0]
+    shared = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), params)
+    problem = prep.problem._replace(params=shared)
+    return problem, jax.vmap(strike.bounds)(problem)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _finish_flat(prep: Prepared, sol, params: Params, *, config: PlannerConfig) -> Plan:
+    fn = lambda p, s: pipeline.finish(p._replace(problem=p.problem._replace(params=params)), s, config)
+    return jax.vmap(fn)(prep, sol)
+
+
+def lane_count(batch: int, config: PlannerConfig) -> int:
+    """Lanes the batched planner solves ``batch`` balls in (``PlannerConfig.lanes``; ≥ batch: one vmap)."""
+    return batchmod.default_lanes(batch) if config.lanes is None else min(int(config.lanes), batch)
+
+
+def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
+    """The solve stage in refilled lanes (``ttjax.optim.batch.solve_many``), then the plans' statuses."""
+    call = pipeline.solver_call(player, config)
+    problem, bounds = _lane_problem(prep, params)
+    sol = batchmod.solve_many(
+        call.objective,
+        prep.x0,
+        problem,
+        eq=call.eq,
+        ineq=call.ineq,
+        residuals=call.residuals,
+        bounds=bounds,
+        config=call.config,
+        multipliers=prep.multipliers,
+        valid=prep.valid,
+        lanes=lane_count(prep.x0.shape[0], config),
+        steps=config.lane_steps,
+    )
+    return _finish_flat(prep, sol, params, config=config)
+
+
+def _solve_stage(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
+    traced = isinstance(prep.x0, jax.core.Tracer)  # under a caller's jit: no host loop, one vmapped solve
+    if not traced and lane_count(prep.x0.shape[0], config) < prep.x0.shape[0]:
+        return _solve_lanes(prep, params, player=player, config=config)
+    return _solve_flat(prep, params, player=player, config=config)
+
+
 def _plan_flat(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config) -> Plan:
-    """Batched planning of an optimising player in its two jitted stages (see module doc)."""
-    return _solve_flat(_prepare_flat(request, params, init, config=config), params, player=player, config=config)
+    """Batched planning of an optimising player in its jitted stages (see module doc)."""
+    return _solve_stage(_prepare_flat(request, params, init, config=config), params, player=player, config=config)
 
 
 def plan(
@@ -283,11 +335,20 @@ def compile_planner(
     init_spec = None
     if warm_start:
         init_spec = jax.eval_shape(
-            lambda r, p: _plan_flat(r, p, None, player=player, config=config), request_spec, params_spec
+            lambda r, p: _solve_flat(_prepare_flat(r, p, None, config=config), p, player=player, config=config),
+            request_spec,
+            params_spec,
         )
     prep_exe = _prepare_flat.lower(request_spec, params_spec, init_spec, config=config).compile()
     prep_spec = jax.eval_shape(lambda *a: _prepare_flat(*a, config=config), request_spec, params_spec, init_spec)
-    solve_exe = _solve_flat.lower(prep_spec, params_spec, player=player, config=config).compile()
+    if lane_count(batch, config) < batch:
+        # The lanes' driver is a host loop over jitted rounds: compile them now with one call on a batch of
+        # invalid balls (every lane finishes at once), so that the first real call does not compile.
+        dummy = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), prep_spec)  # valid False: no iterations
+        jax.block_until_ready(_solve_lanes(dummy, params, player=player, config=config))
+        solve_exe = partial(_solve_lanes, player=player, config=config)
+    else:
+        solve_exe = _solve_flat.lower(prep_spec, params_spec, player=player, config=config).compile()
 
     names = StrikeRequest._fields
     expected = {name: s.shape for name, s in zip(names, request_spec, strict=True)}

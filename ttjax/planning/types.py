@@ -175,6 +175,12 @@ class PlannerConfig:
         84 µs against 245 µs exact but needs twice the iterations (median 37 vs 19), so exact is its default;
         the Defensive Player's exact Hessian differentiates the return flight twice (≈ 5 ms an iteration
         against ≈ 0.8 ms), so structured is its default.
+      lanes, lane_steps: a batch of more balls than ``lanes`` is solved in ``lanes`` refilled lanes,
+        ``lane_steps`` iterations per round (``ttjax.optim.batch.solve_many``): the batch then costs about the
+        sum of its balls' iterations instead of its slowest ball's times the batch size. None: a quarter of
+        the batch, at least 8 (``batch.default_lanes``); a batch of at most that many balls is one vmapped
+        solve. Measured on the 2-core CPU, 96 gun balls (mean 21 / 45 iterations, at most 80 / 150): Focused
+        Player 10 → 98 strikes/s with 16 lanes, Defensive Player 17 → 29 strikes/s with 32 lanes.
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
         what the ball can tell apart.
@@ -194,6 +200,15 @@ class PlannerConfig:
     defensive_iterations: int = 150
     focused_hessian: str = "exact"
     defensive_hessian: str = "structured"
+    lanes: int | None = None
+    lane_steps: int = 8
+
+    def __post_init__(self):
+        lanes_ok = self.lanes is None or (isinstance(self.lanes, int) and not isinstance(self.lanes, bool))
+        if not lanes_ok or (self.lanes is not None and self.lanes < 1):
+            raise ValueError(f"lanes: expected None or a positive int, got {self.lanes!r}")
+        if isinstance(self.lane_steps, bool) or not isinstance(self.lane_steps, int) or self.lane_steps < 1:
+            raise ValueError(f"lane_steps: expected a positive int, got {self.lane_steps!r}")
 
 
 class StrikeRequest(NamedTuple):

@@ -1,7 +1,7 @@
 <!--
   Table tennis scene: the hanging Barrett WAM of wam.xml, the table, the net, the floor and a ball.
 
-  Geometry in the robot-base frame of SCIENCE.md §1 (origin at the WAM base, x along the net, y along the
+  Geometry in the robot-base frame of docs/frame.md#axes (origin at the WAM base, x along the net, y along the
   table with the opponent at negative y, z up; the values of ttjax.params.TableParams / BallParams):
     table top   z = -0.91, x in [-0.7625, 0.7625], y in [-3.91, -1.15] (a box 3 cm thick)
     net         plane y = -2.53, 0.144 m above the table top, overhanging 0.1525 m on each side
@@ -79,7 +79,7 @@
   </worldbody>
 
   <keyframe>
-    <!-- Arm in the MPI "centre" posture (SCIENCE.md §3), ball leaving the centre gun at its mean velocity. -->
+    <!-- Arm in the MPI "centre" posture (docs/frame.md#initial-postures), ball leaving the centre gun at its mean velocity. -->
     <key name="ready"
          qpos="0 0 0 1.5 -1.75 0 0  0 -4.11 -0.76 1 0 0 0"
          qvel="0 0 0 0 0 0 0  0 4.0 3.84 0 0 0"/>

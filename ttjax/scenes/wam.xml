@@ -1,7 +1,7 @@
 <!--
   Barrett WAM, 7 DoF, hanging from a ceiling mount, holding a table tennis racket.
 
-  Kinematics: the MPI Tuebingen chain of SCIENCE.md §3, the same one ttjax.physics.kinematics implements, so every
+  Kinematics: the MPI Tuebingen chain of docs/robot.md#chain, the same one ttjax.physics.kinematics implements, so every
   body frame here coincides with a frame of ttjax.physics.kinematics.link_frames (tests/physics/test_scene.py checks this):
     wam_base   the mount at the origin, rotated by pi about x (rotation diag(1, -1, -1)): the arm hangs.
     wam_linkI  the frame after joint I: pos = the chain's translation t_I (WAMParams zsfe ... zwfe, m),
@@ -18,7 +18,7 @@
   fixed to the same links as the chain's frames (all joint signs and zero offsets agree; the DH base frame is
   the chain's shoulder frame yawed by pi/2), so each value was moved into the body frame here by the fixed
   DH-to-chain transform: pos = R c + t, fullinertia = R I R^T (printed to 1e-8).
-  SCIENCE.md also quotes the masses the MPI parametric regression assigns to links 3-7 (3.539, 1.034,
+  docs/robot.md#mujoco-scene also quotes the masses the MPI parametric regression assigns to links 3-7 (3.539, 1.034,
   2.288, 0.257, 0.633 kg). They are not used: a regression only identifies combinations of parameters (it
   lumps links 1-2 altogether), so per-link values need not be physical and come without centres of mass or
   tensors; the datasheet set is complete and self-consistent. Links 3-7 total 7.75 kg in the regression and
@@ -32,7 +32,7 @@
       torque limit at the 10 rad/s speed limit. An estimate (the datasheet gives no friction model), chosen
       small against the controller's own damping; change it freely.
   Actuators: one direct-drive `motor` per joint (gear 1, joint torque in N m), ctrlrange = +-torque_max
-    = +-(75, 125, 39, 30, 3, 4, 1) N m (SCIENCE.md §3), ctrllimited.
+    = +-(75, 125, 39, 30, 3, 4, 1) N m (docs/robot.md#joint-limits), ctrllimited.
 
   Collision (primitive geoms sized to the WAM's housings and tubes; capsules so that MJX collides them with
   boxes and planes): contype/conaffinity bits, shared with scene.xml,

@@ -6,7 +6,7 @@ argument of ``jit``. ``Conditions`` holds everything numeric that a sweep varies
 distribution, camera noise, true and modelled physics, goal, T_land — as pytree leaves, so one compiled
 rollout serves a whole grid of conditions (vmapped along with the trials' random keys).
 
-Defaults reproduce the MPI simulator of SCIENCE.md §1, §3, §5: 2 ms control ticks (500 Hz), 60 Hz cameras,
+Defaults reproduce the MPI simulator of docs/frame.md#timing-of-a-launch: 2 ms control ticks (500 Hz), 60 Hz cameras,
 planning after N = 12 observations ([K18] §6), the centre ball gun with std 0.05.
 """
 
@@ -66,7 +66,7 @@ class SimConfig:
         ``mjx.step`` under the computed-torque controller.
       contacts: keep MuJoCo's arm–table contacts in the MJX model (off by default: the arm never reaches
         the table in these strikes, and collision detection dominates MJX's cost).
-      dt: control tick, s (2 ms: 500 Hz, SCIENCE.md §3).
+      dt: control tick, s (2 ms: 500 Hz, docs/frame.md#units).
       duration: simulated time per trial, s (must cover the incoming flight and the return's landing).
       camera_rate: observations per second (60 Hz vision).
       n_obs_start: observations before the first plan (N = 12, [K18] §6).

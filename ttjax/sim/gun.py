@@ -1,7 +1,7 @@
-"""Ball gun and cameras of the simulated setup (SCIENCE.md §1, §3; [K18] §6, Fig. 9).
+"""Ball gun and cameras of the simulated setup (docs/frame.md#ball-guns, docs/estimation.md#cameras; [K18] §6, Fig. 9).
 
 * The ball gun draws the initial ball state from N(mean, diag(std²)) per component (the MPI simulator's
-  left / centre / right guns, SCIENCE.md §1) with a configured spin.
+  left / centre / right guns, docs/frame.md#ball-guns) with a configured spin.
 * The cameras see the ball centre at ``camera_rate`` (60 Hz) with Gaussian noise, occasional gross
   outliers and dropped frames; frames reach the estimator after a latency.
 """
