@@ -21,7 +21,14 @@ def _anchors(page: Path) -> set[str]:
 
 
 def _sources():
-    for pattern in ("ttjax/**/*.py", "ttjax/**/*.xml", "ttjax/**/*.toml", "tests/**/*.py", "sweeps/*.toml", "docs/*.md"):
+    for pattern in (
+        "ttjax/**/*.py",
+        "ttjax/**/*.xml",
+        "ttjax/**/*.toml",
+        "tests/**/*.py",
+        "sweeps/*.toml",
+        "docs/*.md",
+    ):
         yield from ROOT.glob(pattern)
     yield ROOT / "README.md"
 
@@ -43,7 +50,9 @@ def test_cited_pages_and_anchors_exist():
 
 
 def test_no_citation_of_files_outside_the_repository():
-    outside = [str(p.relative_to(ROOT)) for p in _sources() if p.name != "test_docs.py" and "SCIENCE.md" in p.read_text()]
+    outside = [
+        str(p.relative_to(ROOT)) for p in _sources() if p.name != "test_docs.py" and "SCIENCE.md" in p.read_text()
+    ]
     assert not outside, outside
 
 

@@ -27,7 +27,11 @@ def _balls_and_points(pos, vel):
 
     def one(x, v):
         x, v = (a[-1] for a in predictmod.predict(x, v, None, P, horizon=0.2)[1:3])
-        return x, v, vhp.plane_crossing(predictmod.predict(x, v, None, P, horizon=1.6, integrator="rk4"), vhp.Y_VHP, P).pos
+        return (
+            x,
+            v,
+            vhp.plane_crossing(predictmod.predict(x, v, None, P, horizon=1.6, integrator="rk4"), vhp.Y_VHP, P).pos,
+        )
 
     return jax.vmap(one)(pos, vel)
 

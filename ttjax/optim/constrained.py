@@ -75,7 +75,18 @@ import jax.numpy as jnp
 from jax import lax
 from jax.typing import ArrayLike
 
-__all__ = ["Status", "SolverConfig", "Multipliers", "Solution", "SolverState", "solve", "init", "run", "result", "finished"]
+__all__ = [
+    "Status",
+    "SolverConfig",
+    "Multipliers",
+    "Solution",
+    "SolverState",
+    "solve",
+    "init",
+    "run",
+    "result",
+    "finished",
+]
 
 Objective = Callable[[jax.Array, Any], jax.Array]
 Constraint = Callable[[jax.Array, Any], jax.Array]

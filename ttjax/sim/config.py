@@ -44,6 +44,7 @@ MAX_TICKS = 100_000
 
 Estimator = Literal["true", "ekf"]
 
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Static configuration of the closed loop (hashable; changing it recompiles).
