@@ -18,7 +18,7 @@ __all__ = ["simulate_trials"]
 
 @functools.partial(jax.jit, static_argnames="dt")
 def _fine_flight(pos, vel, spin, params, dt):
-    from ttjax.physics.ball import predict
+    from ttjax.physics.predict import predict
 
     return predict(pos, vel, spin, params, dt=dt, horizon=1.2, integrator="rk4")
 

@@ -13,7 +13,6 @@ planning after N = 12 observations ([K18] §6), the centre ball gun with std 0.0
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import Literal
 
 import jax
@@ -22,7 +21,7 @@ import jax.numpy as jnp
 from ttjax.constants import GUN_SIDES, GUN_STD, INIT_POSTURES, gun_mean
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.params import Params
-from ttjax.planning.planner import PlannerConfig
+from ttjax.planning.types import PlannerConfig, Player
 
 __all__ = [
     "SimConfig",
@@ -50,9 +49,9 @@ class SimConfig:
     """Static configuration of the closed loop (hashable; changing it recompiles).
 
     Attributes:
-      player: "vhp" | "focused" | "defensive" (``ttjax.planning.planner``), a built-in of ``ttjax.sim.players``
-        ("plane": a simple virtual-hitting-plane player from ttjax's IK and targets; "hold": never moves),
-        or a hashable callable with the ``ttjax.sim.players.PlayerFn`` signature.
+      player: a name of the player registry (``ttjax.planning.planner.get_player``): "focused", "defensive",
+        "vhp", "vhp@Y" (the VHP player with its plane at y = Y m), "hold" (never moves), "plane" (the name
+        of "vhp@-0.5"), or a ``ttjax.planning.types.Player``.
       estimator: "true" (true ball velocity, noisy observed position, propagated with the *model* physics);
         "ekf": ``ttjax.estimation.ekf``'s EKF ([K18] App. B) on the camera frames — started by the robust fit of the
         first ``n_obs_start`` frames, then predict/gate/update per frame with the *model* physics, the
@@ -78,7 +77,7 @@ class SimConfig:
         hashable; not a ``[sim]`` key of a sweep config).
     """
 
-    player: str | Callable = "plane"
+    player: str | Player = "plane"
     estimator: Estimator = "true"
     kinematic: bool = True
     contacts: bool = False
