@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from ttjax import cli
-from ttjax.cli import _register, app
+from ttjax.cli import app, register_commands
 from ttjax.cli.plan import agreement_note, plan_summary
 
-_register()
+register_commands()
 
 BAD = [
     # (argv, text the one error line must contain)

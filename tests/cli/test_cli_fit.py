@@ -7,11 +7,11 @@ import pytest
 import scipy.io
 from typer.testing import CliRunner
 
-from ttjax.cli import _register, app
+from ttjax.cli import app, register_commands
 from ttjax.data import example_trials_path, load_trials
 from ttjax.params import load_params
 
-_register()
+register_commands()
 
 # Base values away from the example's truth, so a fit that leaves them in place fails the test.
 _BASE = {"ball.drag": 0.25, "ball.table_friction": 0.2, "ball.table_restitution": 0.75, "table.z": -0.88}

@@ -115,18 +115,18 @@ def test_unknown_parameter_and_options_are_named():
 
 
 def test_cli_bad_engine_is_a_clean_error(tmp_path):
-    from ttjax.cli import _register, app
+    from ttjax.cli import app, register_commands
 
-    _register()
+    register_commands()
     r = CliRunner().invoke(app, ["fit", str(example_trials_path()), "--engine", "rollouts", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "rollouts" in r.output and "Traceback" not in r.output
 
 
 @pytest.mark.slow
 def test_cli_rollout_writes_simulator_params(tmp_path):
-    from ttjax.cli import _register, app
+    from ttjax.cli import app, register_commands
 
-    _register()
+    register_commands()
     out = tmp_path / "fit"
     args = ["fit", str(example_trials_path()), "--engine", "rollout", "--no-plots", "--out", str(out)]
     r = CliRunner().invoke(app, args)

@@ -60,9 +60,9 @@ def tiny(tmp_path_factory):
 
 
 def _cli():
-    from ttjax.cli import _register, app
+    from ttjax.cli import app, register_commands
 
-    _register()
+    register_commands()
     return app
 
 
@@ -103,9 +103,9 @@ def test_invalid_config_names_key(patch, key):
 
 
 def test_cli_rejects_bad_config_before_running(tmp_path):
-    from ttjax.cli import _register, app
+    from ttjax.cli import app, register_commands
 
-    _register()
+    register_commands()
     bad = tmp_path / "bad.toml"
     bad.write_text('[axes]\nplayer = ["hold"]\nspeed = [1.0]\n')
     out = tmp_path / "out"

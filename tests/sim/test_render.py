@@ -94,12 +94,12 @@ BAD = [
 def test_render_command_bad_option_is_one_named_line_and_exit_2(argv, named, monkeypatch, tmp_path):
     from typer.testing import CliRunner
 
-    from ttjax.cli import _register, app
+    from ttjax.cli import app, register_commands
 
     def no_jax(*a, **k):
         raise AssertionError("JAX was configured before the options were checked")
 
-    _register()
+    register_commands()
     monkeypatch.setattr("ttjax.cli.render.configure_jax", no_jax)
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(app, ["render", *argv])

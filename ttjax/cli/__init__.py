@@ -159,12 +159,12 @@ def compiling(what: str) -> Iterator[None]:
         yield
 
 
-def _register() -> None:
-    # Import for side effects: each module adds its commands to `app` / `bench_app`.
+def register_commands() -> None:
+    """Add every subcommand to ``app`` (each CLI module registers its commands when imported); idempotent."""
     from ttjax.cli import bench, fit, plan, render, sweep  # noqa: F401
 
 
 def main() -> None:
     """Console-script entry point."""
-    _register()
+    register_commands()
     app()
