@@ -253,6 +253,10 @@ def tables(record: dict) -> list[tuple[str, list[str], list[list]]]:
     return [t for t in out if t[2]]
 
 
+NO_LANES = 1 << 30
+"""``PlannerConfig.lanes`` that no batch exceeds: every batch is one vmapped solve (``--lanes off``)."""
+
+
 def run(
     *,
     out: Path,
@@ -264,20 +268,23 @@ def run(
     topspin: bool,
     phase_balls: int = 0,
     hessians: Sequence[str] = ("default",),
+    lane_modes: Sequence[str] = ("default",),
 ) -> dict:
     config = PlannerConfig()
     record: dict = {"config": repr(config), "players": {}}
     if phase_balls:
         record["phases"] = phases(phase_balls, config)
         write_record("plan", record, out)
-    runs = [(p, h) for p in players for h in hessians]
-    for player, hessian in runs:
+    runs = [(p, h, m) for p in players for h in hessians for m in lane_modes]
+    for player, hessian, lanes in runs:
         entry: dict = {}
-        if hessian == "default":
-            label, cfg = player, config
-        else:
-            label = f"{player}/{hessian}"
-            cfg = dataclasses.replace(config, focused_hessian=hessian, defensive_hessian=hessian)
+        label, cfg = player, config
+        if hessian != "default":
+            label = f"{label}/{hessian}"
+            cfg = dataclasses.replace(cfg, focused_hessian=hessian, defensive_hessian=hessian)
+        if lanes == "off":  # every batch one vmapped solve: it runs until its slowest ball is done
+            label = f"{label}/one-vmap"
+            cfg = dataclasses.replace(cfg, lanes=NO_LANES)
         record["players"][label] = entry
         planners: dict = {}  # batch -> (AOT planner, compile s): batch 1 serves latency and throughput
         # The record is rewritten after every section, so a run cut short keeps what it measured.

@@ -86,9 +86,15 @@ def bench_plan(
     hessian: str = typer.Option(
         "default", help="Comma-separated solver curvatures to compare: default, structured, exact."
     ),
+    lanes: str = typer.Option(
+        "default",
+        help="Comma-separated batched-solve modes to compare: default (refilled lanes, a quarter of the batch), "
+        "off (one vmap per batch).",
+    ),
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
     hessians = choices(hessian, "--hessian", ("default", "structured", "exact"))
+    lane_modes = choices(lanes, "--lanes", ("default", "off"))
     names = choices(players, "--players", ("focused", "defensive"))
     at_least(latency_balls, "--latency-balls", 0)
     at_least(phase_balls, "--phase-balls", 0)
@@ -108,6 +114,7 @@ def bench_plan(
         topspin=topspin,
         phase_balls=phase_balls,
         hessians=hessians,
+        lane_modes=lane_modes,
     )
 
 
