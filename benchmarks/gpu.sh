@@ -20,7 +20,7 @@ for what in "$@"; do
     plan|focused|defensive)
           players=${what/plan/focused,defensive}
           python3 -m ttjax bench plan --x64 --players "$players" --latency-balls 0 --success-balls 0 \
-            --batches ${PLAN_BATCHES:-1,1000,10000} --hessian ${PLAN_HESSIAN:-default} --phase-balls 0 \
+            --batches ${PLAN_BATCHES:-1,1000,10000} --hessian ${PLAN_HESSIAN:-default} --lanes ${PLAN_LANES:-default} --phase-balls 0 \
             --out "$OUT/$what" 2>&1 | tee "$OUT/$what.log" ;;
     sim) python3 -m ttjax bench sim --batches ${SIM_BATCHES:-256,4096,65536} --steps 0 --repeats 1 \
            --out "$OUT" 2>&1 | tee "$OUT/sim.log" ;;
