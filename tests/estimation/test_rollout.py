@@ -84,6 +84,7 @@ def test_racket_track_is_the_simulators_racket_at_60hz(recorded):
     assert worst(plain) > 1e-3
 
 
+@pytest.mark.slow  # ≈ 70 s of the default suite's 2-core budget (the rollout fit's compile); `-m slow` and `ttjax bench calibrate` run it
 def test_recovers_hidden_parameters_within_3_se(recorded):
     trials, truth = recorded
     res = cal.calibrate(trials)

@@ -451,12 +451,14 @@ def test_results_have_an_explicit_schema_with_units_and_fingerprint(tiny):
 
 def test_goal_column_holds_the_resolved_goal(tmp_path, tiny):
     """An [x, y] goal is stored as [x, y, z] (z: a ball radius above the model's table top)."""
+    # TINY's shapes with a goal axis: the simulator compiled for TINY (in tiny["cache"]) runs it
     cfg = parse_sweep(
-        {**TINY, "sweep": {"name": "goal", "trials": 1, "chunk": 4}, "axes": {**TINY["axes"], "goal": [[0.1, -3.0]]}}
+        {**TINY, "sweep": {**TINY["sweep"], "name": "goal"}, "axes": {**TINY["axes"], "goal": [[0.1, -3.0]]}}
     )
     out = run_sweep(cfg, tmp_path, progress=False, plots=False, cache=tiny["cache"])
     goals = read_results(out).column("goal").to_pylist()
-    assert goals == [pytest.approx([0.1, -3.0, -0.91 + 0.02])] * 4
+    assert len(goals) == 12
+    assert goals == [pytest.approx([0.1, -3.0, -0.91 + 0.02])] * 12
 
 
 def test_chunk_of_an_older_ttjax_gives_a_one_line_error(tmp_path, tiny):
