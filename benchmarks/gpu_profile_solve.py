@@ -47,14 +47,23 @@ def main() -> None:
         def fc(x, d):
             return B.objective(x, d), B.equalities(x, d), B.inequalities(x, d)
 
-        ev = jax.jit(jax.vmap(lambda x, d: S._evaluate(lambda y: fc(y, d), x, lam, mu, rho)))
+        def derivatives(x, d):  # what an exact-Hessian iteration evaluates: ∇²(f + λᵀc_eq + μᵀc_in), Jacobians
+            lagrangian = lambda y: B.objective(y, d) + lam @ B.equalities(y, d) + mu @ B.inequalities(y, d)
+            return jax.hessian(lagrangian)(x), jax.jacfwd(lambda y: fc(y, d))(x), jax.grad(lagrangian)(x)
+
+        ev = jax.jit(jax.vmap(derivatives))
         t_ev = timed(ev, xs, batch)
-        points = ev(xs, batch)
-        hess = points.hess + jnp.eye(15, dtype=dtype)
+        hess_l, _, grad_l = ev(xs, batch)
+        hess = hess_l + rho * jnp.eye(15, dtype=dtype)
         t_eigh = timed(jax.jit(jnp.linalg.eigh), hess)
         t_chol = timed(jax.jit(jnp.linalg.cholesky), hess + 10 * jnp.eye(15, dtype=dtype))
-        tr = jax.jit(jax.vmap(lambda h, g: S._trust_region_step(h, g, jnp.asarray(1.0, dtype), jnp.ones(15, bool))))
-        t_tr = timed(tr, hess, points.df)
+
+        def two_iterations(x, d):  # the first evaluates x0, the second evaluates and takes one step
+            fns = dict(eq=B.equalities, ineq=B.inequalities)
+            state = S.init(B.objective, x, d, **fns, bounds=(lo, hi), config=config)
+            return S.result(S.run(B.objective, state, **fns, config=config, steps=2), config).x
+
+        t_tr = timed(jax.jit(jax.vmap(two_iterations)), xs, batch) - t_ev
         t_fc = timed(jax.jit(jax.vmap(fc)), xs, batch)
         solve = jax.jit(
             jax.vmap(
@@ -70,7 +79,7 @@ def main() -> None:
         it = int(sol.iterations.max())
         print(
             f"{jnp.dtype(dtype).name} batch {size}: f,c {t_fc * 1e3:.2f} ms | evaluate {t_ev * 1e3:.2f} ms | "
-            f"eigh {t_eigh * 1e3:.2f} ms | cholesky {t_chol * 1e3:.2f} ms | TR step {t_tr * 1e3:.2f} ms | "
+            f"eigh {t_eigh * 1e3:.2f} ms | cholesky {t_chol * 1e3:.2f} ms | two iterations − evaluate {t_tr * 1e3:.2f} ms | "
             f"solve {t_solve * 1e3:.1f} ms ({it} iterations max, {t_solve / max(it, 1) * 1e3:.2f} ms each; "
             f"compile {t_compile:.0f} s) → {size / t_solve:.3g} solves/s; "
             f"converged {int(jnp.sum(sol.status == 0))}/{size}",

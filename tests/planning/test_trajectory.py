@@ -275,7 +275,7 @@ def test_extrema_gradients_match_finite_differences():
     # A generic strike whose maxima lie strictly inside the segment (no ties between candidates).
     q0, qd0, qf, qdf, T = random_state(7)
     c = tr.cubic(q0, qd0, qf, qdf, T)
-    t1, ok1, t2, ok2 = lim._interior_roots(3 * c.a3, 2 * c.a2, c.a1, c.T)
+    t1, ok1, t2, ok2 = lim.interior_roots(3 * c.a3, 2 * c.a2, c.a1, c.T)
     assert np.any(ok1 | ok2), "fixture should have interior extrema"
 
     def f(x):

@@ -79,7 +79,7 @@ def _horner(coeffs: tuple[jax.Array, ...], t: jax.Array) -> jax.Array:
     return out
 
 
-def _interior_roots(c2: jax.Array, c1: jax.Array, c0: jax.Array, T: jax.Array):
+def interior_roots(c2: jax.Array, c1: jax.Array, c0: jax.Array, T: jax.Array):
     """Real roots of c2 t² + c1 t + c0 lying strictly inside (0, T), safe for gradients.
 
     Uses the cancellation-free pair t₁ = u/c2, t₂ = c0/u with u = −(c1 + sign(c1)√D)/2, D = c1² − 4c2c0, so
@@ -108,7 +108,7 @@ def _interior_roots(c2: jax.Array, c1: jax.Array, c0: jax.Array, T: jax.Array):
 def _critical_times(coeffs: tuple[jax.Array, ...], T: jax.Array):
     """Interior critical points of the cubic p = coeffs (highest power first): roots of p' in (0, T)."""
     p3, p2, p1, _ = coeffs
-    return _interior_roots(3.0 * p3, 2.0 * p2, p1, T)
+    return interior_roots(3.0 * p3, 2.0 * p2, p1, T)
 
 
 @jax.custom_jvp
