@@ -130,13 +130,13 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
         balls.append(tuple(a if isinstance(a, Params) else a[i // 3] for a in args))
     params = balls[0][7]
 
-    def predict(x, v, w):
+    def prediction(x, v, w):
         return predict.predict(
             x, v, w, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
         )
 
     out = {"balls": n}
-    out["prediction"], preds = _timed_phase(predict, [(b[2], b[3], b[4]) for b in balls])
+    out["prediction"], preds = _timed_phase(prediction, [(b[2], b[3], b[4]) for b in balls])
     window = lambda pred, q0: strike.hitting_window(pred, q0, params)
     out["window"], windows = _timed_phase(window, [(p, b[0]) for p, b in zip(preds, balls, strict=True)])
 
