@@ -16,12 +16,13 @@ from typing import TYPE_CHECKING, Any
 from ttjax.data.errors import DataError
 from ttjax.data.formats import csv, hdf5, mat, npz
 from ttjax.data.frames import Frame, load_frame
+from ttjax.data.layout import Layout, apply_time_base, load_layout
 from ttjax.data.trials import Trials, concat_trials, finish_trials
 
 if TYPE_CHECKING:
     from ttjax.params import TableParams
 
-__all__ = ["load_trials", "load_many", "save_trials"]
+__all__ = ["load_trials", "load_sessions", "load_many", "save_trials"]
 
 FORMATS: dict[str, ModuleType] = {".csv": csv, ".npz": npz, ".mat": mat, ".h5": hdf5, ".hdf5": hdf5}
 
@@ -38,6 +39,7 @@ def load_trials(
     path: str | Path,
     *,
     frame: Frame | str | Path | None = None,
+    layout: Layout | str | Path | None = None,
     min_points: int = 12,
     drop_short: bool = False,
     table: TableParams | None = None,
@@ -48,11 +50,17 @@ def load_trials(
     Args:
       path: the file; layouts in :mod:`ttjax.data.formats`.
       frame: the recording's frame: a :class:`~ttjax.data.frames.Frame`, a TOML file for
-        :func:`~ttjax.data.frames.load_frame`, or None if the file is already in the ttjax frame in metres.
+        :func:`~ttjax.data.frames.load_frame` (its ``[layout]`` table, if any, is the layout), or None if
+        the file is already in the ttjax frame in metres.
+      layout: where the file keeps trials, times and positions (docs/data.md#layouts): a
+        :class:`~ttjax.data.layout.Layout`, a TOML file with a ``[layout]`` table, or None for the
+        format's default layout (or the frame file's). Times are kept as recorded (irregular steps,
+        dropped frames), never resampled.
       min_points: a trial with fewer samples is an error (or dropped, with a warning, if ``drop_short``).
       drop_short: drop short trials instead of raising.
       table: table geometry for a frame config with a ``[table]`` section (default ``TableParams()``).
-      variables: names of the time and position cell arrays in a .mat file.
+      variables: names of the time and position cell arrays in a .mat file (a layout's ``time`` and
+        ``position`` take precedence).
 
     Returns: the trials, positions in metres in the ttjax frame.
     Raises: ``DataError`` naming file, trial, row and field for anything malformed.
@@ -60,15 +68,27 @@ def load_trials(
     path = Path(path)
     if path.is_dir():
         raise DataError(path, "a folder, not a trial file (give the files, e.g. folder/*.csv)")
+    if layout is not None and not isinstance(layout, Layout):
+        layout = load_layout(layout)
     if frame is not None and not isinstance(frame, Frame):
+        layout = load_layout(frame) if layout is None else layout
         frame = load_frame(frame, table=table)
     fmt = _format(path)
-    raws = mat.read(path, variables) if fmt is mat else fmt.read(path)
+    if fmt is mat:
+        if layout is not None and isinstance(layout.position, tuple):
+            raise DataError(path, "a .mat file holds positions as one M×3 cell array: name it", field="layout.position")
+        variables = (layout.time or variables[0], layout.position or variables[1]) if layout else variables
+        raws = mat.read(path, variables)
+    else:
+        raws = fmt.read(path, layout)
+    for raw in raws:
+        raw.t = apply_time_base(raw.t, layout, frame.time_scale if frame is not None else 1.0)
     return finish_trials(raws, path, frame=frame, min_points=min_points, drop_short=drop_short)
 
 
-def load_many(paths: Iterable[str | Path], **kwargs: Any) -> Trials:
-    """Load several files (``kwargs`` as for :func:`load_trials`) and concatenate them.
+def load_sessions(paths: Iterable[str | Path], **kwargs: Any) -> list[Trials]:
+    """Load several files (``kwargs`` as for :func:`load_trials`), one ``Trials`` per file (a session: the
+    unit of :func:`ttjax.data.checks.check_geometry`).
 
     If a trial id occurs in more than one file, every id is prefixed with its file's stem (``"run2/7"``).
     """
@@ -81,7 +101,12 @@ def load_many(paths: Iterable[str | Path], **kwargs: Any) -> Trials:
             dataclasses.replace(part, names=tuple(f"{Path(part.source).stem}/{n}" for n in part.names))
             for part in parts
         ]
-    return concat_trials(parts)
+    return parts
+
+
+def load_many(paths: Iterable[str | Path], **kwargs: Any) -> Trials:
+    """:func:`load_sessions`, concatenated into one ``Trials``."""
+    return concat_trials(load_sessions(paths, **kwargs))
 
 
 def save_trials(trials: Trials, path: str | Path) -> Path:

@@ -27,14 +27,14 @@ from ttjax.data.errors import DataError
 if TYPE_CHECKING:
     from ttjax.params import TableParams
 
-__all__ = ["Frame", "load_frame", "frame_from_dict", "to_ttjax_frame", "check_units", "UNITS", "TIME_UNITS"]
+__all__ = ["Frame", "load_frame", "read_frame_config", "frame_from_dict", "to_ttjax_frame", "check_units", "UNITS", "TIME_UNITS"]
 
 POINT_COLUMNS = (("rx", "ry", "rz"),)
 VECTOR_COLUMNS = (("rvx", "rvy", "rvz"), ("vx", "vy", "vz"))
 DIRECTION_COLUMNS = (("rnx", "rny", "rnz"),)
 MILLIMETRE_HINT = 20.0  # m; a median |coordinate| above this is not a table tennis scene in metres (cm or mm)
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}  # "µs" (micro sign or Greek mu) reads as "us"
 MAX_SAMPLE_INTERVAL = 0.2  # s; a median step above this is no ball tracker's clock in seconds (below 5 Hz)
 MIN_SAMPLE_INTERVAL = 5e-5  # s; nor is one below this (above 20 kHz)
 TYPICAL_SAMPLE_INTERVAL = 0.004  # s (250 Hz, between 60 Hz cameras and 1 kHz trackers): names the time unit
@@ -90,21 +90,25 @@ class Frame:
         return np.asarray(n, float) @ self.rotation.T
 
 
-_FRAME_KEYS = ("units", "time_units", "axes", "rotation", "translation", "left_handed", "table")
+_FRAME_KEYS = ("units", "time_units", "axes", "rotation", "translation", "left_handed", "table", "layout")
 _TABLE_KEYS = ("center", "toward_robot", "up", "height")
 _AXIS = re.compile(r"^([+-]?)([xyz])$")
 
 
-def load_frame(path: str | Path, *, table: TableParams | None = None) -> Frame:
-    """Read a frame description from a TOML file (keys as in :func:`frame_from_dict`)."""
+def read_frame_config(path: str | Path) -> dict[str, Any]:
+    """The parsed TOML of a frame config file (its frame keys and its ``[layout]``, :mod:`ttjax.data.layout`)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except OSError as e:
         raise DataError(path, f"cannot read frame config ({e.strerror})") from None
     except tomllib.TOMLDecodeError as e:
         raise DataError(path, f"not valid TOML: {e}") from None
-    return frame_from_dict(data, table=table, source=path)
+
+
+def load_frame(path: str | Path, *, table: TableParams | None = None) -> Frame:
+    """Read a frame description from a TOML file (keys as in :func:`frame_from_dict`)."""
+    return frame_from_dict(read_frame_config(path), table=table, source=Path(path))
 
 
 def frame_from_dict(
@@ -114,7 +118,7 @@ def frame_from_dict(
 
     Keys (all optional; none gives the identity):
       units: ``"m"`` (default), ``"cm"`` or ``"mm"``, the recording's length unit.
-      time_units: ``"s"`` (default), ``"ms"``, ``"us"`` or ``"ns"``, the unit of the recording's times.
+      time_units: ``"s"`` (default), ``"ms"``, ``"us"`` (or ``"µs"``) or ``"ns"``, the unit of the recording's times.
       axes: three axis names such as ``["-y", "x", "z"]``: ttjax x, y, z are these recording axes.
       rotation: a 3×3 matrix (list of rows) instead of ``axes``; ``p_ttjax = rotation @ p_rec`` (+ offset).
       translation: where the recording's origin lies in the ttjax frame, m.
@@ -124,6 +128,9 @@ def frame_from_dict(
         vector: the table's long axis pointing to the robot's end), ``up`` (axis name or vector, default
         ``"z"``) and ``height`` (z of the table top in the ttjax frame, m; default ``table.z``). The table
         centre maps to ``(x_center, y_edge − length/2, height)`` of ``table`` (default ``TableParams()``).
+
+      [layout]: where the file keeps its trials, times and positions (:mod:`ttjax.data.layout`; not part
+        of the frame, read by :func:`ttjax.data.layout.load_layout`).
 
     Raises ``DataError`` naming ``source`` and the key for unknown keys and invalid values.
     """
@@ -156,6 +163,7 @@ def frame_from_dict(
 def _unit(data: Mapping[str, Any], key: str, units: Mapping[str, float], err) -> float:
     """The scale of the unit named at ``key`` (the first of ``units`` where absent)."""
     name = data.get(key, next(iter(units)))
+    name = name.replace("µ", "u").replace("μ", "u") if isinstance(name, str) else name
     if not isinstance(name, str) or name not in units:
         raise err(key, f"unknown unit {name!r} (use one of {', '.join(map(repr, units))})")
     return units[name]

@@ -8,9 +8,31 @@ from pathlib import Path
 import numpy as np
 
 from ttjax.data.errors import DataError
+from ttjax.data.layout import Layout
 from ttjax.data.trials import RawTrial, Trial
 
 REQUIRED_COLUMNS = ("trial", "t", "x", "y", "z")
+
+
+def column_names(path: Path, layout: Layout | None) -> tuple[dict[str, str], set[str]]:
+    """The file's names (lower case) of the flat columns ``trial, t, x, y, z`` under ``layout``, and the
+    ones the file may lack: ``trial`` where the layout names none (the file is one trial, named by its
+    stem); ``t`` is left out where the layout gives a rate and no time column (sample k at k / rate)."""
+    if layout is None:
+        return {c: c for c in REQUIRED_COLUMNS}, set()
+    names = {k: v for k, v in layout.flat_names(path).items() if v is not None}
+    return names, {"trial"} if layout.trial is None else set()
+
+
+def flat_defaults(
+    path: Path, ids: np.ndarray | None, rows: np.ndarray, values: dict[str, np.ndarray], names: dict[str, str]
+) -> list[RawTrial]:
+    """:func:`split_flat` with the trial ids the file's stem where it has none and, where the layout has no
+    time column, the sample numbers 0..n−1 as times (turned into times by the layout's rate)."""
+    n = len(rows)
+    if "t" not in names:
+        values["t"] = np.arange(n, dtype=float)
+    return split_flat(path, np.full(n, path.stem) if ids is None else ids, rows, values)
 
 
 def is_numeric(a: np.ndarray) -> bool:

@@ -23,13 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from ttjax.data.errors import DataError
-from ttjax.data.formats.common import REQUIRED_COLUMNS, flatten, split_flat
+from ttjax.data.formats.common import column_names, flat_defaults, flatten
+from ttjax.data.layout import Layout
 from ttjax.data.trials import RawTrial, Trial
 
 __all__ = ["read", "write"]
 
 
-def read(path: Path) -> list[RawTrial]:
+def read(path: Path, layout: Layout | None = None) -> list[RawTrial]:
+    """The trials of a CSV file; ``layout`` renames the columns (``trial``, ``t``, ``x, y, z``)."""
+    names, optional = column_names(path, layout)
     try:
         with open(path, "rb") as f:
             head = f.read(4096)
@@ -37,7 +40,7 @@ def read(path: Path) -> list[RawTrial]:
         if b"\0" in head and not utf16:
             raise DataError(path, _BINARY)
         with open(path, newline="", encoding="utf-16" if utf16 else "utf-8-sig") as f:
-            delimiter = _csv_delimiter(f)
+            delimiter = _csv_delimiter(f, list(names.values()))
             f.seek(0)
             header, header_line, lines, cells = None, 0, [], []
             reader = csv.reader(f, delimiter=delimiter)
@@ -45,7 +48,8 @@ def read(path: Path) -> list[RawTrial]:
                 if not any(c.strip() for c in fields) or fields[0].lstrip().startswith("#"):
                     continue
                 if header is None:
-                    header, header_line = _csv_header(path, fields, reader.line_num), reader.line_num
+                    header = _csv_header(path, fields, reader.line_num, names, optional)
+                    header_line = reader.line_num
                     continue
                 if len(fields) != len(header):
                     raise DataError(
@@ -66,22 +70,23 @@ def read(path: Path) -> list[RawTrial]:
         raise DataError(path, "no data rows after the header", row=header_line)
     rows = np.asarray(lines)
     columns = {name: [c[j].strip() for c in cells] for j, name in enumerate(header)}
-    ids = np.asarray(columns.pop("trial"))
-    for k in np.flatnonzero(ids == ""):
-        raise DataError(path, "missing trial id", row=int(rows[k]), field="trial")
+    ids = np.asarray(columns.pop("trial")) if "trial" in columns else None
+    for k in np.flatnonzero(ids == "") if ids is not None else ():
+        raise DataError(path, "missing trial id", row=int(rows[k]), field=names["trial"])
     decimal_comma = delimiter != ","  # then a comma in a number can only be a decimal comma
     values = {}
     for name, col in columns.items():
-        required = name in REQUIRED_COLUMNS
+        required = name in names
         numbers = [c.replace(",", ".") for c in col] if decimal_comma else col
         text = None if required else next((k for k, c in enumerate(numbers) if c and not _is_number(c)), None)
         if text is None:
-            values[name] = _parse_floats(path, numbers, col, ids, rows, name, required)
+            trial_ids = ids if ids is not None else np.full(len(rows), path.stem)
+            values[name] = _parse_floats(path, numbers, col, trial_ids, rows, names.get(name, name), required)
         else:
             warnings.warn(
                 f"{path}: column {name!r} is not numeric (row {rows[text]}: {col[text]!r}); ignored", stacklevel=3
             )
-    return split_flat(path, ids, rows, values)
+    return flat_defaults(path, ids, rows, values, names)
 
 
 _BINARY = "a binary file, not CSV text (a spreadsheet workbook? save it as CSV UTF-8)"
@@ -97,34 +102,39 @@ def _not_utf8(path: Path, data: bytes) -> DataError:
     return DataError(path, "not UTF-8 text; save it as CSV UTF-8")
 
 
-def _csv_delimiter(lines: Iterable[str]) -> str:
+def _csv_delimiter(lines: Iterable[str], required: list[str]) -> str:
     """The delimiter of the header (the first line with content that is not a ``#`` comment): the one of
-    ``,``, ``;`` and tab that splits it into the most required columns, then the most columns."""
+    ``,``, ``;`` and tab that splits it into the most ``required`` columns, then the most columns."""
     header = next((line for line in lines if line.strip() and not line.lstrip().startswith("#")), "")
 
     def score(delimiter: str) -> tuple[int, int]:
         names = [c.strip().lower() for c in next(csv.reader([header], delimiter=delimiter), [])]
-        return sum(c in names for c in REQUIRED_COLUMNS), len(names)
+        return sum(c in names for c in required), len(names)
 
     return max(",;\t", key=score)
 
 
-def _csv_header(path: Path, fields: list[str], line: int) -> list[str]:
+def _csv_header(path: Path, fields: list[str], line: int, names: dict[str, str], optional: set[str]) -> list[str]:
+    """The column names of the header line ``fields``, the file's names of ``names`` (column → file name)
+    replaced by the columns they stand for."""
     header = [c.strip().lower() for c in fields]
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    required = [v for k, v in names.items() if k not in optional]
+    missing = [c for c in required if c not in header]
     if missing:
         if all(_is_number(c) for c in header):
             raise DataError(
                 path,
-                f"no header line: the first line must name the columns, e.g. {','.join(REQUIRED_COLUMNS)}",
+                f"no header line: the first line must name the columns, e.g. {','.join(required)}",
                 row=line,
             )
         raise DataError(
             path,
-            f"missing column {missing[0]!r} (header is {','.join(header)}; required {','.join(REQUIRED_COLUMNS)})",
+            f"missing column {missing[0]!r} (header is {','.join(header)}; required {','.join(required)})",
             row=line,
             field=missing[0],
         )
+    rename = {v: k for k, v in names.items()}
+    header = [rename.get(c, c) for c in header]
     for j, name in enumerate(header):
         if not name:
             raise DataError(path, f"column {j + 1} has no name", row=line)
