@@ -18,7 +18,12 @@ _MODEL = typer.Option("all", "--model", help="flight | bounce | racket | all")
 _CONFIG = typer.Option(
     None,
     "--config",
-    help="Frame TOML of the recording (ttjax.data.frames.load_frame): its axes, origin, units and time_units.",
+    "--frame",
+    help="Frame TOML of the recording (ttjax.data.frames.load_frame): its axes, origin (or [table]), units and"
+    " time_units, and a [layout] table telling where the file keeps its trials: HDF5 per-trial groups"
+    ' (groups = "trial_*"), time and position datasets or columns (time = "time_stamps", position ='
+    ' "positions" or ["x", "y", "z"]), rate (Hz, without a time column), time_base (absolute | per-trial).'
+    " Without it the data must be in the ttjax frame in metres; the geometry checks warn where they look wrong.",
 )
 _MAT_VARS = typer.Option(
     "time,ball", "--mat-vars", help="Names of the time and position variables in .mat files, as TIME,BALL."
@@ -63,7 +68,7 @@ def fit(
     from rich.console import Console
     from rich.table import Table
 
-    from ttjax.data import DataError, load_many
+    from ttjax.data import DataError, check_geometry, concat_trials, count_outliers, load_sessions
     from ttjax.params import Params, ParamsError, load_params, save_params
 
     console = Console()
@@ -76,13 +81,19 @@ def fit(
         base = load_params(params) if params is not None else Params()
         with console.status("loading trials"), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            trials = load_many(data, frame=config, variables=variables)
+            sessions = load_sessions(data, frame=config, variables=variables)
+            trials = concat_trials(sessions)
     except (DataError, ParamsError) as e:
         error = e
     for w in caught:  # the loader's warnings (ignored text columns, dropped trials), on one line each
         _say(console, "[yellow]warning:[/yellow]", str(w.message))
     if error is not None:
         _fail(console, str(error))
+    geometry = [check_geometry(s, table=base.table, ball=base.ball, frame_given=config is not None) for s in sessions]
+    for report in geometry:  # what looks wrong in each file's geometry, before the fit
+        _say(console, "[dim]data:[/dim]", report.summary())
+        for line in report.warnings:
+            _say(console, "[yellow]warning:[/yellow]", f"{report.source}: {line}")
     if model not in ("flight", "bounce", "racket", "all"):
         _fail(console, f"--model: unknown {model!r} (expected flight, bounce, racket or all)")
     if engine not in ("direct", "rollout"):
@@ -136,6 +147,8 @@ def fit(
         record["dt_s"] = dt
     record["data"] = [str(p) for p in data]
     record["trial_names"] = list(trials.names)
+    record["trials"]["outliers"] = count_outliers(result.weights, trials.mask)  # recorded samples, not padding
+    record["geometry"] = [r.to_dict() for r in geometry]
     if plots:
         with console.status("prediction error versus observed balls; plots"):
             record["prediction_error"] = _plots(trials, result, base, out)

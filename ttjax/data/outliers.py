@@ -6,7 +6,7 @@ import numpy as np
 
 from ttjax.data.trials import Trials
 
-__all__ = ["flag_outliers"]
+__all__ = ["flag_outliers", "count_outliers"]
 
 
 def flag_outliers(trials: Trials, threshold: float = 0.1, *, window: int = 5) -> np.ndarray:
@@ -27,6 +27,16 @@ def flag_outliers(trials: Trials, threshold: float = 0.1, *, window: int = 5) ->
         residual = np.min([_fit_residual(t[i, :m], pos[i, :m], o) for o in offsets], axis=0)
         out[i, :m] = np.isfinite(residual) & (residual > threshold)
     return out
+
+
+def count_outliers(weights, mask, threshold: float = 0.1) -> list[int]:
+    """Per trial, the recorded samples (``mask`` (n, L), True where recorded) whose robust weight
+    (``weights`` (n, ≥L), e.g. a fit's, ≈ 0 for outliers) is below ``threshold``. Padding has weight 0 but
+    is no sample, so it is not counted; weights beyond the mask's width (a bucketed batch) are ignored."""
+    mask = np.asarray(mask, bool)
+    n, length = mask.shape
+    w = np.asarray(weights)[:n, :length]
+    return [int(c) for c in np.sum(mask & (w < threshold), axis=1)]
 
 
 def _fit_residual(t: np.ndarray, p: np.ndarray, offsets: np.ndarray) -> np.ndarray:
