@@ -48,6 +48,10 @@ def test_fit_example_recovers_the_generators_parameters(tmp_path, example_genera
     assert len(errors["k"]) >= 3 and np.all(np.array(errors["fitted_m"]) < np.array(errors["base_m"]))
     assert fitted["ball.gravity"]["free"] is False  # known physics unless --estimate names it
     assert len(record["spin_prior"]["mean_rad_s"]) == 3
+    # Outliers are recorded samples (the example's shorter trials have up to 6 padding samples; no outliers).
+    assert len(record["trials"]["outliers"]) == 5 and max(record["trials"]["outliers"]) <= 1
+    assert record["geometry"][0]["warnings"] == [] and record["geometry"][0]["n_bounces"] == 5
+    assert "data: " in r.output and "5 bounces at z = -0.890 m" in r.output
 
 
 def _clean_error(r, *words: str) -> str:

@@ -81,7 +81,9 @@ def test_hdf5_sample_rate_only_and_frame_numbers(tmp_path):
         for i, (_, pos) in enumerate(truth):
             f[f"t{i}/p"] = pos
             f[f"t{i}/frame"] = np.delete(np.arange(40 + i), [10, 25]) + 1000  # frame counter of the camera
-    rate_only = ttdata.load_trials(path, frame=_write_toml(tmp_path, '[layout]\ngroups = "t*"\nposition = "p"\nrate = 180\n'))
+    rate_only = ttdata.load_trials(
+        path, frame=_write_toml(tmp_path, '[layout]\ngroups = "t*"\nposition = "p"\nrate = 180\n')
+    )
     for tr, (_, pos) in zip(rate_only, truth, strict=True):
         np.testing.assert_allclose(tr.t, np.arange(len(pos)) / RATE, atol=1e-12)
         np.testing.assert_allclose(tr.pos, pos, atol=0)
@@ -113,7 +115,7 @@ def test_hdf5_flat_table_with_trial_ids_and_absolute_nanoseconds(tmp_path):
 
 def test_csv_npz_and_mat_columns_from_the_layout(tmp_path):
     truth = _truth(1)
-    (t, pos), = truth
+    ((t, pos),) = truth
     csv = tmp_path / "one.csv"
     rows = [";".join(repr(float(1000 * v)) for v in (a, *b)).replace(".", ",") for a, b in zip(t, pos, strict=True)]
     csv.write_text("Zeit;PX;PY;PZ\n" + "\n".join(rows) + "\n")
@@ -124,7 +126,9 @@ def test_csv_npz_and_mat_columns_from_the_layout(tmp_path):
     assert loaded.names == ("one",)  # no trial column: the file is one trial
     _check(loaded, truth, atol=1e-12)
     npz = tmp_path / "two.npz"
-    np.savez(npz, stamp=1000 * t, px=1000 * pos[:, 0], py=1000 * pos[:, 1], pz=1000 * pos[:, 2], ball=np.zeros(len(t), int))
+    np.savez(
+        npz, stamp=1000 * t, px=1000 * pos[:, 0], py=1000 * pos[:, 1], pz=1000 * pos[:, 2], ball=np.zeros(len(t), int)
+    )
     cfg = 'units = "mm"\ntime_units = "ms"\n[layout]\ntrial = "ball"\ntime = "stamp"\nposition = ["px", "py", "pz"]\n'
     _check(ttdata.load_trials(npz, frame=_write_toml(tmp_path, cfg)), truth, atol=1e-12)
     mat = tmp_path / "three.mat"
@@ -147,9 +151,18 @@ def _group_file(tmp_path):
 @pytest.mark.parametrize(
     ("layout", "words"),
     [
-        ('groups = "trial_*"\ntime = "stamps"\nposition = "good"', ["field '/trial_1/stamps'", "no such dataset", "time_stamps"]),
-        ('groups = "trial_*"\ntime = "time_stamps"\nposition = "positions"', ["field '/trial_1/positions'", "expected shape (N, 3), got (20, 2)"]),
-        ('groups = "trial_*"\ntime = "time_stamps"\nposition = ["xs", "xs", "xs"]', ["field '/trial_1/time_stamps'", "expected shape (19,) like /trial_1/xs, got (20,)"]),
+        (
+            'groups = "trial_*"\ntime = "stamps"\nposition = "good"',
+            ["field '/trial_1/stamps'", "no such dataset", "time_stamps"],
+        ),
+        (
+            'groups = "trial_*"\ntime = "time_stamps"\nposition = "positions"',
+            ["field '/trial_1/positions'", "expected shape (N, 3), got (20, 2)"],
+        ),
+        (
+            'groups = "trial_*"\ntime = "time_stamps"\nposition = ["xs", "xs", "xs"]',
+            ["field '/trial_1/time_stamps'", "expected shape (19,) like /trial_1/xs, got (20,)"],
+        ),
         ('groups = "run_*"', ["field 'layout.groups'", "no group matches 'run_*' (groups: trial_1)"]),
         ('groups = "trial_*"\ntime_stamps = "t"', ["field 'layout.time_stamps'", "unknown key"]),
         ('groups = "trial_*"\nrate = -1', ["field 'layout.rate'", "positive number"]),

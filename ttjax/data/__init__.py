@@ -9,8 +9,8 @@ trials), :mod:`~ttjax.data.checks` (geometry checks of a session), :mod:`~ttjax.
 experiments only). Importing ``ttjax.data`` does not import JAX.
 """
 
-from ttjax.data.errors import DataError
 from ttjax.data.checks import GeometryReport, check_geometry
+from ttjax.data.errors import DataError
 from ttjax.data.files import load_many, load_sessions, load_trials, save_trials
 from ttjax.data.frames import Frame, frame_from_dict, load_frame
 from ttjax.data.layout import Layout, load_layout

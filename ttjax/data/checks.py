@@ -183,8 +183,10 @@ def _over_table(pos: np.ndarray, table: TableParams, margin: float) -> np.ndarra
     ``ttjax.physics.ball.on_table`` is the JAX test without a margin)."""
     half = 0.5 * float(table.width) + margin
     x, y = pos[..., 0], pos[..., 1]
-    return (np.abs(x - float(table.x_center)) <= half) & (y <= float(table.y_edge) + margin) & (
-        y >= float(table.y_far) - margin
+    return (
+        (np.abs(x - float(table.x_center)) <= half)
+        & (y <= float(table.y_edge) + margin)
+        & (y >= float(table.y_far) - margin)
     )
 
 

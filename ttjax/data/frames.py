@@ -27,7 +27,16 @@ from ttjax.data.errors import DataError
 if TYPE_CHECKING:
     from ttjax.params import TableParams
 
-__all__ = ["Frame", "load_frame", "read_frame_config", "frame_from_dict", "to_ttjax_frame", "check_units", "UNITS", "TIME_UNITS"]
+__all__ = [
+    "Frame",
+    "load_frame",
+    "read_frame_config",
+    "frame_from_dict",
+    "to_ttjax_frame",
+    "check_units",
+    "UNITS",
+    "TIME_UNITS",
+]
 
 POINT_COLUMNS = (("rx", "ry", "rz"),)
 VECTOR_COLUMNS = (("rvx", "rvy", "rvz"), ("vx", "vy", "vz"))

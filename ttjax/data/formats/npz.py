@@ -44,7 +44,9 @@ def read(path: Path, layout: Layout | None = None) -> list[RawTrial]:
     n = arrays[first].shape[0] if arrays[first].ndim else 0
     for key, a in arrays.items():
         if a.shape != (n,):
-            raise DataError(path, f"expected a 1-D array of the length of {first}, ({n},); got shape {a.shape}", field=key)
+            raise DataError(
+                path, f"expected a 1-D array of the length of {first}, ({n},); got shape {a.shape}", field=key
+            )
         if key != names["trial"] and not is_numeric(a):
             raise DataError(path, f"expected numbers, got dtype {a.dtype}", field=key)
     if n == 0:
