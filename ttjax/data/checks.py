@@ -227,6 +227,6 @@ def _warnings(r: dict[str, Any], bounce_pts: np.ndarray, table: TableParams) -> 
     if out and not r["frame_given"]:
         out.append(
             "no frame config was given, so the data were taken to be in the ttjax frame in metres and seconds;"
-            " describe the recording's frame in a TOML file (ttjax fit --config lab.toml, docs/data.md#frames)"
+            " describe the recording's frame in a TOML file (ttjax fit --frame lab.toml, docs/estimation.md#frames)"
         )
     return out
