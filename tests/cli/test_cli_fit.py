@@ -130,3 +130,15 @@ def test_frame_config_errors_keep_their_brackets(tmp_path):
     frame.write_text('axes = ["x", "y", "z"]\n[table]\ncenter = [0, 0, 0]\ntoward_robot = "x"\n')
     r = CliRunner().invoke(app, ["fit", str(example_trials_path()), "--config", str(frame), "--out", str(tmp_path)])
     assert _clean_error(r, "frame.toml", "field 'axes': cannot be combined with [table]")
+
+
+def test_a_wrong_frame_is_a_warning_before_the_fit(tmp_path):
+    """A frame config that puts the table 0.3 m too high once fitted silently; the warnings come before the
+    fit (here stopped by a bad --model, so nothing compiles)."""
+    frame = tmp_path / "frame.toml"
+    frame.write_text("translation = [0.0, 0.0, 0.3]\n")
+    r = CliRunner().invoke(app, ["fit", str(example_trials_path()), "--frame", str(frame), "--model", "no"])
+    lines = r.output.splitlines()
+    assert r.exit_code == 2 and lines[-1].startswith("error: --model")
+    warning = next(line for line in lines if line.startswith("warning: "))
+    assert "example_trials.csv: bounces (median of 5) at z = -0.590 m, 0.300 m above the table-top plane" in warning

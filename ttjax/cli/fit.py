@@ -19,8 +19,8 @@ _CONFIG = typer.Option(
     None,
     "--config",
     "--frame",
-    help="Frame TOML of the recording (ttjax.data.frames.load_frame): its axes, origin (or [table]), units and"
-    " time_units, and a [layout] table telling where the file keeps its trials: HDF5 per-trial groups"
+    help="Frame TOML of the recording (ttjax.data.frames.load_frame): its axes, origin (or \\[table]), units and"
+    " time_units, and a \\[layout] table telling where the file keeps its trials: HDF5 per-trial groups"
     ' (groups = "trial_*"), time and position datasets or columns (time = "time_stamps", position ='
     ' "positions" or ["x", "y", "z"]), rate (Hz, without a time column), time_base (absolute | per-trial).'
     " Without it the data must be in the ttjax frame in metres; the geometry checks warn where they look wrong.",
