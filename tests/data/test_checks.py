@@ -41,6 +41,7 @@ def test_example_and_shared_sessions_pass(example, shared_data):
         report = ttdata.check_geometry(ttdata.load_trials(shared_data / name), frame_given=False)  # ttjax frame
         assert report.warnings == (), report.warnings
         assert 60 < report.rate_hz < 65 and report.away == 0 and report.implausible_speed == 0
+        assert 1.0 < report.vertical_accel / BallParams().gravity < 1.25  # topspin pulls down
         if "bounce" in name:  # the table top a few cm below the simulator's, within the tolerance
             assert report.n_bounces == 25 and abs(report.bounce_z - PLANE) < HEIGHT_TOLERANCE
             assert report.off_table == 0
@@ -70,6 +71,14 @@ def test_swapped_axes_and_missing_frame_are_warnings(example):
     assert f"{example.n_trials} of {example.n_trials} trials do not fly toward the robot" in text
     assert "no frame config was given" in report.warnings[-1]
     assert "no frame config" not in "\n".join(ttdata.check_geometry(swapped).warnings)  # one was given
+
+
+@pytest.mark.parametrize("axes", [[[1, 0, 0], [0, 1, 0], [0, 0, -1]], [[1, 0, 0], [0, 0, 1], [0, -1, 0]]])
+def test_a_wrong_up_axis_is_a_warning(example, axes):
+    report = ttdata.check_geometry(_moved(example, Frame(rotation=axes, translation=[0, 0, -1.8])))
+    assert not 0.5 < report.vertical_accel / BallParams().gravity < 1.5
+    assert any("vertical acceleration in flight is" in w for w in report.warnings), report.warnings
+    assert ttdata.check_geometry(example).vertical_accel == pytest.approx(BallParams().gravity, rel=0.02)
 
 
 def test_wrong_time_unit_gives_implausible_speeds(example):

@@ -3,7 +3,7 @@ in the ttjax frame (docs/frame.md#axes)? A wrong or missing frame config otherwi
 
 :func:`check_geometry` finds the bounces (local minima of z with a reversal of the vertical velocity) and
 checks that they happen at the table-top plane of ball centres z_T + r_B and inside the table's outline,
-that the ball flies toward the robot (v_y > |v_x|, within 45° of +y), that speeds are plausible, and how few samples over the table
+that the ball flies toward the robot (v_y > |v_x|, within 45° of +y), that speeds are plausible, that the flight's vertical acceleration is about g, and how few samples over the table
 lie below its top; it also summarises the sample rate and the dropped frames. What looks wrong becomes a
 warning with its numbers in a :class:`GeometryReport`. The table and ball come from ``ttjax.params``.
 NumPy only; ``ttjax.params`` (and with it JAX) is imported when a check runs without a table given.
@@ -31,6 +31,8 @@ BRANCH = 4  # samples on each side of a bounce for its contact fit
 BAD_FRACTION = 0.2  # more than this fraction of bounces or trials failing a check is a warning
 BELOW_FRACTION = 0.05  # of the samples over the table
 DROPPED = 1.5  # a step longer than this many median steps has dropped frames
+GRAVITY_RANGE = (0.5, 1.5)  # × g: the vertical acceleration of free flight (drag and Magnus shift it)
+MIN_FLIGHT = 6  # samples of flight before the first bounce for a trial's vertical acceleration
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +49,8 @@ class GeometryReport:
       off_table: bounces outside the outline (by more than ``OUTLINE_MARGIN``).
       away: trials that do not fly toward the robot; median_speed: median of the trials' median speeds;
       implausible_speed: trials with a median speed outside ``SPEED_RANGE``.
+      vertical_accel: median over the trials of z's acceleration in flight before the first bounce (a
+        quadratic fit), m/s²; about g (−9.8; drag and spin shift it), NaN where no trial has enough flight.
       below_table: fraction of the samples over the table that lie below z_T + r_B − ``HEIGHT_TOLERANCE``.
       warnings: one line each, with numbers, of what looks wrong (empty: nothing).
     """
@@ -65,6 +69,7 @@ class GeometryReport:
     away: int
     median_speed: float
     implausible_speed: int
+    vertical_accel: float
     below_table: float
     warnings: tuple[str, ...]
 
@@ -136,12 +141,16 @@ def check_geometry(
         ball = BallParams() if ball is None else ball
     plane = float(table.z) + float(ball.ball_radius)
     g = float(ball.gravity)
-    steps, bounces, speeds, away, below, over = [], [], [], 0, 0, 0
+    steps, bounces, speeds, accels, away, below, over = [], [], [], [], 0, 0, 0
     for tr in trials:
         t, pos = np.asarray(tr.t, float), np.asarray(tr.pos, float)
         dt = np.diff(t)
         steps.append(dt)
-        bounces += [p for _, p in find_bounces(t, pos, g)]
+        found = find_bounces(t, pos, g)
+        bounces += [p for _, p in found]
+        end = int(np.searchsorted(t, found[0][0])) if found else len(t)
+        if end >= MIN_FLIGHT:
+            accels.append(2.0 * np.polyfit(t[:end] - t[0], pos[:end, 2], 2)[0])
         v = np.diff(pos, axis=0) / dt[:, None] if len(t) > 1 else np.zeros((0, 3))
         speed = np.linalg.norm(v, axis=-1)
         speeds.append(float(np.median(speed)) if len(speed) else np.nan)
@@ -173,9 +182,10 @@ def check_geometry(
         away=away,
         median_speed=float(np.nanmedian(speeds_a)) if speeds_a.size else np.nan,
         implausible_speed=int(np.sum(~((speeds_a >= SPEED_RANGE[0]) & (speeds_a <= SPEED_RANGE[1])))),
+        vertical_accel=float(np.median(accels)) if accels else np.nan,
         below_table=below / over if over else 0.0,
     )
-    return GeometryReport(**report, warnings=tuple(_warnings(report, bounce_pts, table)))
+    return GeometryReport(**report, warnings=tuple(_warnings(report, bounce_pts, table, g)))
 
 
 def _over_table(pos: np.ndarray, table: TableParams, margin: float) -> np.ndarray:
@@ -190,7 +200,7 @@ def _over_table(pos: np.ndarray, table: TableParams, margin: float) -> np.ndarra
     )
 
 
-def _warnings(r: dict[str, Any], bounce_pts: np.ndarray, table: TableParams) -> list[str]:
+def _warnings(r: dict[str, Any], bounce_pts: np.ndarray, table: TableParams, g: float) -> list[str]:
     """The report's one-line warnings (see :class:`GeometryReport`)."""
     out, n, nb = [], r["n_trials"], r["n_bounces"]
     if nb and abs(r["bounce_z"] - r["table_plane_z"]) > HEIGHT_TOLERANCE:
@@ -218,6 +228,12 @@ def _warnings(r: dict[str, Any], bounce_pts: np.ndarray, table: TableParams) -> 
         out.append(
             f"{r['implausible_speed']} of {n} trials have a median speed outside [{lo:g}, {hi:g}] m/s (median"
             f" {r['median_speed']:.3g} m/s): are units and time_units right?"
+        )
+    lo, hi = GRAVITY_RANGE
+    if np.isfinite(r["vertical_accel"]) and not hi * g <= r["vertical_accel"] <= lo * g:
+        out.append(
+            f"the ball's vertical acceleration in flight is {r['vertical_accel']:+.3g} m/s² (median over the trials),"
+            f" not within [{lo:g}, {hi:g}] × g = {g:.3g} m/s²: is the frame's up axis (and time_units) right?"
         )
     if r["below_table"] > BELOW_FRACTION:
         out.append(
