@@ -19,7 +19,7 @@ PLANE = TableParams().z + BallParams().ball_radius
 
 def _bouncing(tc: float, zc: float, rate: float = 60.0, t0: float = 0.0):
     """A ball falling onto the plane z = zc at time tc and leaving it at 0.8 × its speed (exact parabolas)."""
-    t = t0 + np.arange(40) / rate
+    t = t0 + np.arange(round(0.65 * rate)) / rate
     vin, vout = -3.0, 2.4
     s = t - tc
     z = np.where(s < 0, zc + vin * s + 0.5 * G * s * s, zc + vout * s + 0.5 * G * s * s)
@@ -33,6 +33,15 @@ def test_bounce_contact_is_the_closed_form_one():
     assert tb == pytest.approx(tc, abs=1e-9) and pb[2] == pytest.approx(zc, abs=1e-9)
     flight = np.stack([t, -3 + 4 * t, -0.5 + 2 * t + 0.5 * G * t**2], axis=-1)
     assert find_bounces(t, flight, G) == []  # an apex is no bounce
+
+
+@pytest.mark.parametrize("rate", [60.0, 180.0, 1000.0])
+def test_noisy_bounces_are_found_once_at_any_rate(rate):
+    rng = np.random.default_rng(1)
+    t, pos = _bouncing(0.3123, -0.8765, rate=rate)
+    noisy = pos + rng.normal(0, 0.003, pos.shape)  # 3 mm per coordinate
+    ((tb, pb),) = find_bounces(t, noisy, G)
+    assert abs(tb - 0.3123) < 0.01 and abs(pb[2] + 0.8765) < 0.01
 
 
 def test_example_and_shared_sessions_pass(example, shared_data):

@@ -26,8 +26,9 @@ __all__ = ["GeometryReport", "check_geometry", "find_bounces", "HEIGHT_TOLERANCE
 HEIGHT_TOLERANCE = 0.05  # m: bounces this far from z_T + r_B, or samples this far below it, look wrong
 OUTLINE_MARGIN = 0.05  # m: a bounce this far outside the table's outline is off the table
 SPEED_RANGE = (1.0, 20.0)  # m/s: a trial's median speed outside this is no table tennis ball in metres
-MIN_VZ = 0.5  # m/s: the vertical speed into and out of a bounce, over BRANCH samples
-BRANCH = 4  # samples on each side of a bounce for its contact fit
+MIN_VZ = 0.5  # m/s: the vertical speed into and out of a bounce, over a branch
+BRANCH_TIME = 0.06  # s on each side of a bounce for its contact fit (4 samples at 60 Hz, 11 at 180 Hz)
+MIN_BRANCH = 3  # samples on each side, at least
 BAD_FRACTION = 0.2  # more than this fraction of bounces or trials failing a check is a warning
 BELOW_FRACTION = 0.05  # of the samples over the table
 DROPPED = 1.5  # a step longer than this many median steps has dropped frames
@@ -95,17 +96,20 @@ class GeometryReport:
 
 def find_bounces(t: np.ndarray, pos: np.ndarray, gravity: float) -> list[tuple[float, np.ndarray]]:
     """Bounces of one trial (recorded samples ``t`` (M,), ``pos`` (M, 3)): samples k that are the lowest of
-    k ± ``BRANCH`` with the vertical velocity below −``MIN_VZ`` before and above ``MIN_VZ`` after. Each is
-    (time, contact point): ballistic branches z = a + b s + g s²/2 fitted to the ``BRANCH`` samples on each
-    side (sample k left out, its side unknown) meet at the contact; its (x, y) is sample k's."""
+    k ± n (n samples span ``BRANCH_TIME`` at the median step, at least ``MIN_BRANCH``: the same time at any
+    rate, so noise does not make bounces at high rates) with the vertical velocity over them below −``MIN_VZ``
+    before and above ``MIN_VZ`` after. Each is (time, contact point): ballistic branches z = a + b s + g s²/2
+    fitted to the n samples on each side (sample k left out, its side unknown) meet at the contact; its
+    (x, y) is sample k's."""
     out = []
     z = pos[:, 2]
-    for k in range(BRANCH, len(t) - BRANCH):
-        left, right = slice(k - BRANCH, k), slice(k + 1, k + BRANCH + 1)
-        if z[k] > np.min(z[k - BRANCH : k + BRANCH + 1]):
+    n = max(MIN_BRANCH, round(BRANCH_TIME / float(np.median(np.diff(t))))) if len(t) > 1 else MIN_BRANCH
+    for k in range(n, len(t) - n):
+        left, right = slice(k - n, k), slice(k + 1, k + n + 1)
+        if z[k] > np.min(z[k - n : k + n + 1]):
             continue
-        vz_in = (z[k] - z[k - BRANCH]) / (t[k] - t[k - BRANCH])
-        vz_out = (z[k + BRANCH] - z[k]) / (t[k + BRANCH] - t[k])
+        vz_in = (z[k] - z[k - n]) / (t[k] - t[k - n])
+        vz_out = (z[k + n] - z[k]) / (t[k + n] - t[k])
         if not (vz_in < -MIN_VZ and vz_out > MIN_VZ):
             continue
         a1, b1 = _branch(t[left] - t[k], z[left], gravity)
