@@ -5,7 +5,8 @@ of ``ttjax.physics.transition``: flight (9) with drag and Magnus force, spin ω 
 initialisation), and the table rebound (10–13) applied *inside* the prediction step at the crossing of the
 table-top plane, so that the prediction and its Jacobian stay smooth functions of the state.
 
-* Initialisation (App. B): from the first N observations (N = 12) a joint least-squares fit of the initial
+* Initialisation (App. B): from the observations of the first 0.2 s (at least 6; [K18]'s N = 12 at 60 Hz,
+  ``FilterConfig.init_window``, ``init_min``) a joint least-squares fit of the initial
   state and the spin by a few robust Gauss–Newton steps through the differentiable flight
   (``ttjax.estimation.init_fit.fit_initial``); its covariance comes from the Gauss–Newton Hessian.
 * Outliers: an observation whose Mahalanobis distance from the predicted observation exceeds the gate is
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax.data.batching import pad_batch
-from ttjax.estimation.init_fit import InitFit, fit_initial
+from ttjax.estimation.init_fit import InitFit, fit_initial, init_count
 from ttjax.params import Params
 from ttjax.physics.transition import transition
 
@@ -47,6 +48,9 @@ __all__ = [
     "init_state",
     "filter_step",
     "run_filter",
+    "gate_accepts",
+    "config_data",
+    "obs_sigma",
     "smooth",
     "predict_rest",
 ]
@@ -70,29 +74,57 @@ class TrialStatus:
     NONFINITE = 2  # the estimate became non-finite and was replaced by finite fillers
 
 
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=[
+        "init_window",
+        "init_min",
+        "obs_noise",
+        "process_noise",
+        "gate",
+        "reset_gap",
+        "spin_prior",
+        "spin_prior_std",
+        "estimate_spin",
+        "reset_vel_std",
+        "robust_scale",
+    ],
+    meta_fields=["n_init", "init_iterations", "substeps", "integrator"],
+)
 @dataclasses.dataclass(frozen=True)
 class FilterConfig:
-    """Configuration of the EKF (static under ``jit``); defaults follow [K18] App. B.
+    """Configuration of the EKF; defaults follow [K18] App. B except the start (a time window, not N = 12).
+
+    A pytree: the noise levels, gate, window, spin prior etc. are *data* (traced under ``jit``, so every
+    setting of them runs through one compiled filter); only the shape-changing fields (``n_init``,
+    ``init_iterations``, ``substeps``, ``integrator``) are static. ``gate=None`` is a second program.
 
     Attributes:
-      n_init: N, observations used by the initial least-squares fit (12 in [K18]).
+      init_window: the initial fit uses the observations of the first ``init_window`` s of a trial
+        (0.2 s: the 12 samples of [K18] at 60 Hz), ...
+      init_min: ... and at least its first ``init_min`` observations (6: twice the 3 a ballistic fit of
+        position and velocity needs per axis, so that the spin and the robust weights have redundancy).
+        At any camera rate the start then sees the same stretch of flight (docs/estimation.md#initial-fit).
+      n_init: a fixed count instead (the first ``n_init`` samples, as the closed loop's buffer); None: the window.
       init_iterations: Gauss–Newton iterations of that fit.
-      obs_noise: σ of each observed coordinate, m (R = σ² I).
+      obs_noise: σ of each observed coordinate, m: a scalar or per axis (x, y, z) (R = diag σ²).
       process_noise: spectral density q of a white-noise acceleration, m²/s³ (Q of a constant-velocity
         model over each interval); covers model error (spin, bounce).
       gate: rejection gate in σ of a 1-D Gaussian (None: accept all); see the module docstring.
       reset_gap: restart on an observation more than this long after the last accepted one, s.
       spin_prior, spin_prior_std: Gaussian prior on the spin ω in the initial fit, rad/s; it removes the
-        component of ω along ḃ that the flight cannot see.
+        component of ω along ḃ that the flight cannot see. A fit's prior: ``FitResult.filter_config``.
       estimate_spin: fit ω at initialisation (else ω = ``spin_prior``).
       reset_vel_std: velocity standard deviation after a reset, m/s.
       substeps: integration steps per sample interval; integrator: "rk4" or "symplectic".
       robust_scale: Huber threshold of the initial fit, in σ of the 3-D residual norm.
     """
 
-    n_init: int = 12
+    init_window: float = 0.2
+    init_min: int = 6
+    n_init: int | None = None
     init_iterations: int = 6
-    obs_noise: float = 0.01
+    obs_noise: float | tuple[float, float, float] = 0.01
     process_noise: float = 1.0
     gate: float | None = 2.0
     reset_gap: float = 0.5
@@ -106,12 +138,38 @@ class FilterConfig:
 
     @property
     def gate_d2(self) -> float:
-        """Squared Mahalanobis gate: the χ²₃ quantile with the two-sided tail of ``gate`` σ."""
+        """Squared Mahalanobis gate: the χ²₃ quantile with the two-sided tail of ``gate`` σ (for reports)."""
         if self.gate is None:
             return math.inf
         from scipy.stats import chi2
 
         return float(chi2.ppf(math.erf(self.gate / math.sqrt(2.0)), 3))
+
+
+def config_data(config: FilterConfig, dtype) -> FilterConfig:
+    """``config`` with its data fields as arrays of fixed dtypes (floats ``dtype``, ``init_min`` int32,
+    ``estimate_spin`` bool), so that every setting of them hits the same compiled program."""
+    kinds = {"init_min": jnp.int32, "estimate_spin": bool}
+    fields = {
+        f: jax.tree.map(lambda a, f=f: jnp.asarray(a, kinds.get(f, dtype)), getattr(config, f))
+        for f in ("init_window", "init_min", "obs_noise", "process_noise", "gate", "reset_gap", "spin_prior")
+        + ("spin_prior_std", "estimate_spin", "reset_vel_std", "robust_scale")
+    }
+    return dataclasses.replace(config, **fields)
+
+
+def gate_accepts(nis: jax.Array, gate) -> jax.Array:
+    """Whether a squared Mahalanobis distance ``nis`` passes a gate of ``gate`` σ (None: always): the χ²₃ tail
+    of ``nis`` is at least the two-sided 1-D Gaussian tail of ``gate`` (traced in ``gate``; d² ≤ 8.03 at 2σ)."""
+    if gate is None:
+        return jnp.ones(jnp.shape(nis), bool)
+    tail = jax.scipy.special.gammaincc(1.5, 0.5 * jnp.maximum(nis, 0.0))
+    return tail >= jax.scipy.special.erfc(jnp.asarray(gate, tail.dtype) / math.sqrt(2.0))
+
+
+def obs_sigma(config: FilterConfig, dtype) -> jax.Array:
+    """(3,) σ of the observed coordinates, m (``config.obs_noise``, a scalar or per axis)."""
+    return jnp.broadcast_to(jnp.asarray(config.obs_noise, dtype), (3,))
 
 
 # Filter ------------------------------------------------------------------------------------------------
@@ -188,7 +246,7 @@ def filter_step(
 
     Args:
       state: the estimate at ``state.t``; obs: observed position (3,) m at ``t``; observed: whether ``obs``
-        is real (False: pure prediction). params; config (static).
+        is real (False: pure prediction). params; config (data: may be traced).
     Returns: (new state, :class:`StepInfo`).
     """
     dtype = state.mean.dtype
@@ -202,13 +260,14 @@ def filter_step(
     jac = jax.jacfwd(f)(state.mean)
     pcov = jac @ state.cov @ jac.T + _process_noise(dt, config.process_noise, dtype)
     pcov = 0.5 * (pcov + pcov.T)
-    r = config.obs_noise**2 * jnp.eye(3, dtype=dtype)
+    sig = obs_sigma(config, dtype)
+    r = jnp.diag(sig**2)
     s = pcov[:3, :3] + r
     innov = obs - pred[:3]
     sinv_innov = jnp.linalg.solve(s, innov)
     nis = innov @ sinv_innov
     observed = jnp.asarray(observed)
-    accept = observed & (nis <= config.gate_d2)
+    accept = observed & gate_accepts(nis, config.gate)
     gain = jnp.linalg.solve(s, pcov[:3, :]).T  # P Hᵀ S⁻¹, (6, 3)
     upd_mean = pred + gain @ innov
     ikh = jnp.eye(6, dtype=dtype) - gain @ jnp.eye(3, 6, dtype=dtype)
@@ -218,7 +277,7 @@ def filter_step(
 
     reset = observed & (t - state.t_seen > config.reset_gap)
     reset_mean = jnp.concatenate([obs, jnp.zeros(3, dtype)])
-    reset_cov = jnp.diag(jnp.concatenate([jnp.full(3, config.obs_noise**2), jnp.full(3, config.reset_vel_std**2)]))
+    reset_cov = jnp.diag(jnp.concatenate([sig**2, jnp.full(3, config.reset_vel_std**2)]))
     mean = jnp.where(reset, reset_mean, mean)
     cov = jnp.where(reset, reset_cov.astype(dtype), cov)
     spin = jnp.where(reset, jnp.asarray(config.spin_prior, dtype), state.spin)
@@ -266,8 +325,7 @@ class FilterResult(NamedTuple):
     link: jax.Array
 
 
-def _run_one(t, pos, mask, params, config: FilterConfig) -> FilterResult:
-    n_init = min(config.n_init, t.shape[0])
+def _run_one(t, pos, mask, params, config: FilterConfig, n_init: int) -> FilterResult:
     state0, fit = init_state(t[:n_init], pos[:n_init], mask[:n_init], params, config)
     length = t.shape[0]
     pad = length - n_init
@@ -321,9 +379,12 @@ def _run_one(t, pos, mask, params, config: FilterConfig) -> FilterResult:
 def run_filter(trials, params: Params, config: FilterConfig = FilterConfig(), *, mask=None) -> FilterResult:
     """Filter every trial of a padded batch (``ttjax.data.trials.Trials`` or anything with ``t``, ``pos``, ``mask``).
 
-    The first ``config.n_init`` samples initialise the filter (:func:`fit_initial`); each later sample is a
-    predict/gate/update step (a pure prediction where the mask is False). vmapped over trials and jitted
-    (``config`` static); the batch is padded to bucketed sizes internally and the result cut back.
+    The observations of the start window (the first ``config.init_window`` s, at least ``config.init_min``
+    of them: ``ttjax.estimation.init_fit.init_mask``) initialise the filter (:func:`fit_initial`); each later
+    sample is a predict/gate/update step (a pure prediction where the mask is False). vmapped over trials
+    and jitted with ``config`` as data (one program for every noise, gate, window and prior; the window's
+    static length comes from the data, ``init_count``); the batch is padded to bucketed sizes internally
+    and the result cut back.
 
     Args: trials; params; config; mask: (n, L) bool overriding ``trials.mask`` (e.g. to hide samples).
     Returns: :class:`FilterResult` with arrays of shape (n, L, ...).
@@ -332,13 +393,15 @@ def run_filter(trials, params: Params, config: FilterConfig = FilterConfig(), *,
     mask = trials.mask if mask is None else mask
     t, pos, m = pad_batch(trials.t, trials.pos, mask)
     params = jax.tree.map(jnp.asarray, params)
-    res = _run_batch(jnp.asarray(t), jnp.asarray(pos), jnp.asarray(m), params, config)
+    n_init = init_count(t, m, config)
+    config = config_data(config, jnp.asarray(pos).dtype)
+    res = _run_batch(jnp.asarray(t), jnp.asarray(pos), jnp.asarray(m), params, config, n_init)
     return jax.tree.map(lambda a: a[:n, :length] if a.ndim >= 2 and a.shape[1] == t.shape[1] else a[:n], res)
 
 
-@functools.partial(jax.jit, static_argnames="config")
-def _run_batch(t, pos, mask, params, config):
-    return jax.vmap(lambda a, b, c: _run_one(a, b, c, params, config))(t, pos, mask)
+@functools.partial(jax.jit, static_argnames="n_init")
+def _run_batch(t, pos, mask, params, config, n_init):
+    return jax.vmap(lambda a, b, c: _run_one(a, b, c, params, config, n_init))(t, pos, mask)
 
 
 class SmoothResult(NamedTuple):
@@ -377,7 +440,7 @@ def smooth(result: FilterResult) -> SmoothResult:
 def predict_rest(trials, params: Params, k: int, config: FilterConfig = FilterConfig()) -> np.ndarray:
     """Prediction error of each trial's remaining observations from its first ``k`` samples ([K18] Fig. 10).
 
-    The filter sees samples 0..k−1 (initialising on the first min(k, N)); later samples are pure
+    The filter sees samples 0..k−1 (initialising on those of its start window); later samples are pure
     predictions. Returns (n,) mean Euclidean distance, m, between predicted and observed positions of the
     observed samples after k (NaN-free: 0 for trials with none).
     """

@@ -1,7 +1,8 @@
 """The filter's initialisation ([K18] App. B): a joint robust least-squares fit of the initial ball state
 and the spin on the first N observations.
 
-From the first N observations (N = 12) a joint least-squares fit of the initial state and the spin by a few
+From the observations of the first ``FilterConfig.init_window`` s (0.2 s, at least ``init_min`` = 6 of them;
+[K18]'s N = 12 at 60 Hz) a joint least-squares fit of the initial state and the spin by a few
 robust Gauss–Newton steps through the differentiable flight (``ttjax.physics.transition``); its covariance
 comes from the Gauss–Newton Hessian. Used by the EKF (``ttjax.estimation.ekf``) and the direct parameter fit
 (``ttjax.estimation.sysid``).
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ttjax.params import Params
 from ttjax.physics.transition import trajectory_jac
@@ -20,7 +22,39 @@ from ttjax.physics.transition import trajectory_jac
 if TYPE_CHECKING:  # the configuration is the filter's; no import at run time (no circle)
     from ttjax.estimation.ekf import FilterConfig
 
-__all__ = ["InitFit", "fit_initial"]
+__all__ = ["InitFit", "fit_initial", "init_count", "init_mask"]
+
+INIT_BUCKET = 4
+"""The static length of the start window is rounded up to a multiple of this (fewer compiled shapes)."""
+
+
+def init_count(t, mask, config: FilterConfig) -> int:
+    """The static number of leading samples that holds every trial's start window (:func:`init_mask`),
+    bucketed (``INIT_BUCKET``), at most the trials' width; ``config.n_init`` where that is set.
+
+    Args: t (n, L) s, mask (n, L) bool, numpy (concrete: this fixes a shape)."""
+    t, mask = np.asarray(t, float), np.asarray(mask, bool)
+    width = t.shape[-1]
+    if config.n_init is not None:
+        return int(min(config.n_init, width))
+    inside = np.asarray(init_mask(t, mask, config))
+    last = np.max(np.where(inside, np.arange(width), -1), axis=-1, initial=-1)
+    count = max(int(np.max(last, initial=-1)) + 1, 3)
+    return int(min(INIT_BUCKET * -(-count // INIT_BUCKET), width))
+
+
+def init_mask(t, mask, config: FilterConfig):
+    """(…, L) the observations of the start window: the observed samples within ``config.init_window`` s of a
+    trial's first observation, or among its first ``config.init_min`` observations (traced in both; all of
+    ``mask`` where ``config.n_init`` is set)."""
+    if config.n_init is not None:
+        return mask
+    xp = jnp if isinstance(t, jax.Array) or isinstance(config.init_window, jax.Array) else np
+    first = xp.argmax(mask, axis=-1)
+    t0 = xp.take_along_axis(t, first[..., None], axis=-1)
+    rank = xp.cumsum(mask, axis=-1) - 1
+    near = (t - t0 <= config.init_window + 1e-9) | (rank < config.init_min)
+    return mask & near
 
 
 class InitFit(NamedTuple):
@@ -66,12 +100,16 @@ def fit_initial(t: jax.Array, pos: jax.Array, mask: jax.Array, params: Params, c
     Levenberg–Marquardt-damped Gauss–Newton steps through the differentiable flight, started from a
     ballistic least-squares fit. Each iteration evaluates the model and its Jacobian once.
 
+    Only the observations of the start window (:func:`init_mask`) enter.
+
     Args: t (N,) s; pos (N, 3) observations; mask (N,) bool; params; config.
     """
     dtype = pos.dtype
-    sigma, c = config.obs_noise, config.robust_scale
+    mask = init_mask(t, mask, config)
+    sigma = jnp.broadcast_to(jnp.asarray(config.obs_noise, dtype), (3,))
+    c = config.robust_scale
     prior = jnp.asarray(config.spin_prior, dtype)
-    prior_std = config.spin_prior_std if config.estimate_spin else 1e-6
+    prior_std = jnp.where(config.estimate_spin, config.spin_prior_std, 1e-6)
     p0, v0 = _ballistic_guess(t, pos, mask, params.ball.gravity)
     w_obs = mask.astype(dtype)
     build = lambda spin: (spin, params)
@@ -82,7 +120,7 @@ def fit_initial(t: jax.Array, pos: jax.Array, mask: jax.Array, params: Params, c
         s = jnp.sqrt(jnp.sum(e * e, axis=-1) + 1e-30)
         w = w_obs * jnp.minimum(1.0, c / s)
         cost = jnp.sum(w_obs * _huber(s, c)) + jnp.sum(((z[6:] - prior) / prior_std) ** 2)
-        jr = jnp.sqrt(w)[:, None, None] * jac[:, :3, :] / sigma
+        jr = jnp.sqrt(w)[:, None, None] * jac[:, :3, :] / sigma[:, None]
         r = jnp.sqrt(w)[:, None] * e
         jp = jnp.concatenate([jnp.zeros((3, 6), dtype), jnp.eye(3, dtype=dtype) / prior_std], axis=1)
         jr = jnp.concatenate([jr.reshape(-1, 9), jp])

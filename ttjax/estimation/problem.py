@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax.estimation.ekf import FilterConfig
-from ttjax.estimation.init_fit import fit_initial
+from ttjax.estimation.init_fit import fit_initial, init_count
 from ttjax.optim.least_squares import LOSSES, Options
 from ttjax.params import Params
 
@@ -39,7 +39,7 @@ class FitConfig:
       loss_scale: c of the loss, in robust σ of the 3-D residual norm.
       outer: reweighting rounds; inner: Levenberg–Marquardt iterations per round.
       spin_prior_std: σ_ω of the zero-mean spin prior, rad/s.
-      init: filter configuration of the per-trial initial fit (first ``n_init`` samples).
+      init: filter configuration of the per-trial initial fit (its start window).
       substeps, integrator: integration per sample interval.
       min_sigma: floor of the robust residual σ, m.
       strike_distance: a racket–ball minimum distance above this means "no strike in this trial", m.
@@ -116,11 +116,15 @@ def racket_arrays(trials, params: Params, strike_distance: float = 0.25):
     return rpos, rvel, rn, window, strike
 
 
-@functools.partial(jax.jit, static_argnames="config")
 def initial_states(t, pos, mask, params, config: FitConfig):
-    """Per-trial start z₀ = (b₀, ḃ₀, ω) (n, 9) from ``ttjax.estimation.init_fit.fit_initial`` on the first
-    ``config.init.n_init`` samples (the first position at rest where that fails) and whether it worked (n,)."""
-    k = config.init.n_init
+    """Per-trial start z₀ = (b₀, ḃ₀, ω) (n, 9) from ``ttjax.estimation.init_fit.fit_initial`` on each trial's
+    start window (``config.init``: its first 0.2 s, at least 6 observations; the first position at rest where
+    that fails) and whether it worked (n,)."""
+    return _initial_states(t, pos, mask, params, config, init_count(np.asarray(t), np.asarray(mask), config.init))
+
+
+@functools.partial(jax.jit, static_argnames=("config", "k"))
+def _initial_states(t, pos, mask, params, config: FitConfig, k: int):
     init = jax.vmap(lambda a, b, c: fit_initial(a, b, c, params, config.init))(t[:, :k], pos[:, :k], mask[:, :k])
     z0 = jnp.where(init.ok[:, None], init.z, jnp.concatenate([pos[:, 0], jnp.zeros_like(pos[:, 0]), init.z[:, 6:]], 1))
     return z0, init.ok
