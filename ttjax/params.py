@@ -33,6 +33,7 @@ __all__ = [
     "ParamsError",
     "Parameter",
     "PARAMETERS",
+    "OTHER_SECTIONS",
     "params_from_dict",
     "params_to_dict",
     "load_params",
@@ -163,6 +164,9 @@ class Params:
 # Validation --------------------------------------------------------------------------------------------
 
 _SECTIONS = {"ball": BallParams, "table": TableParams, "wam": WAMParams}
+OTHER_SECTIONS = ("filter",)
+"""Sections of a parameters file that ``Params`` skips: others read them (``[filter]``: the EKF's fitted
+noise and spin prior, ``ttjax.estimation.filter_file``)."""
 
 
 class _Range(NamedTuple):
@@ -308,6 +312,8 @@ def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Par
         raise ParamsError(f"parameters: expected a table of sections, got {type(data).__name__}")
     sections = {}
     for section, value in data.items():
+        if section in OTHER_SECTIONS:
+            continue
         if section not in _SECTIONS:
             raise ParamsError(f"{section}: unknown section (expected one of {sorted(_SECTIONS)})")
         if not isinstance(value, Mapping):

@@ -53,6 +53,7 @@ __all__ = [
     "obs_sigma",
     "smooth",
     "predict_rest",
+    "start_samples",
 ]
 
 
@@ -437,16 +438,27 @@ def smooth(result: FilterResult) -> SmoothResult:
     return SmoothResult(ms, ps)
 
 
-def predict_rest(trials, params: Params, k: int, config: FilterConfig = FilterConfig()) -> np.ndarray:
+def predict_rest(trials, params: Params, k, config: FilterConfig = FilterConfig()) -> np.ndarray:
     """Prediction error of each trial's remaining observations from its first ``k`` samples ([K18] Fig. 10).
 
     The filter sees samples 0..k−1 (initialising on those of its start window); later samples are pure
-    predictions. Returns (n,) mean Euclidean distance, m, between predicted and observed positions of the
-    observed samples after k (NaN-free: 0 for trials with none).
+    predictions. ``k``: an int or (n,) per trial (e.g. ``start_samples``). Returns (n,) mean Euclidean
+    distance, m, between predicted and observed positions of the observed samples after k (NaN-free: 0 for
+    trials with none).
     """
     mask = np.asarray(trials.mask, bool)
     idx = np.arange(mask.shape[1])
+    k = np.broadcast_to(np.asarray(k), mask.shape[:1])[:, None]
     res = run_filter(trials, params, config, mask=mask & (idx < k))
     rest = mask & (idx >= k)
     err = np.linalg.norm(np.asarray(res.mean[..., :3]) - np.asarray(trials.pos), axis=-1)
     return np.sum(np.where(rest, err, 0.0), axis=1) / np.maximum(np.sum(rest, axis=1), 1)
+
+
+def start_samples(trials, config: FilterConfig = FilterConfig()) -> np.ndarray:
+    """(n,) samples up to the end of each trial's start window (``ttjax.estimation.init_fit.init_mask``): the
+    ``k`` of :func:`predict_rest` for "predict from the start"."""
+    from ttjax.estimation.init_fit import init_mask
+
+    inside = np.asarray(init_mask(np.asarray(trials.t, float), np.asarray(trials.mask, bool), config))
+    return np.max(np.where(inside, np.arange(inside.shape[1]) + 1, 0), axis=1)

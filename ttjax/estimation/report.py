@@ -9,9 +9,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ttjax.estimation.clustered import cluster_stderr, noise_per_axis
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.estimation.parameters import GLOBALS, NAMES, PLAUSIBLE, VIF_LIMIT, with_globals
 from ttjax.estimation.problem import FitConfig
+from ttjax.estimation.validity import rolling_share, withheld
 from ttjax.optim.least_squares import Solution
 from ttjax.params import PARAMETERS, Params
 
@@ -22,7 +24,8 @@ class FitResult(NamedTuple):
     """Result of a fit (``ttjax.fit``, either engine).
 
     Attributes:
-      params: the fitted ``Params`` (fixed parameters keep the base values); write with ``save_params``.
+      params: the fitted ``Params`` (fixed and withheld parameters keep the base values); write with
+        ``save_params`` (and the filter's settings with ``ttjax.estimation.filter_file.save_filter``).
       names: dotted names of the global parameters (``GLOBALS`` order); free: which were estimated.
       estimate, stderr, base: (8,) values, standard errors (NaN where fixed or unidentifiable) and base values.
       flags: per name, a list of reasons it is poorly identified (empty: fine).
@@ -34,6 +37,11 @@ class FitResult(NamedTuple):
       sigma: robust residual σ per coordinate, m; cost: final cost; history: (iterations,) cost.
       strike: (n,) strike sample index (−1: none); trial_status: (n,) 0 ok, 1 too few observations.
       model: the model name; n_obs: observations used.
+      stderr_cluster: (8,) cluster-robust (sandwich, by trial) standard errors (``ttjax.estimation.clustered``);
+        the honest figure where trials differ from each other more than their noise says.
+      noise: (3,) observation σ per axis (x, y, z) from the residuals (1.4826 · MAD), m; the EKF's ``obs_noise``.
+      withheld: {name: reason} of the free globals that mean nothing (``ttjax.estimation.validity``): at a
+        bound, at the rolling cap, unidentifiable; ``params`` keeps their base values.
     """
 
     params: Params
@@ -57,6 +65,9 @@ class FitResult(NamedTuple):
     trial_status: np.ndarray
     model: str
     n_obs: int
+    stderr_cluster: np.ndarray | None = None
+    noise: np.ndarray | None = None
+    withheld: dict[str, str] | None = None
 
     def spin_prior(self) -> tuple[np.ndarray, float]:
         """The fitted trials' typical spin: per-axis median ω (3,) rad/s and a robust spread (the largest
@@ -68,13 +79,16 @@ class FitResult(NamedTuple):
         return med, float(max(np.max(spread), 10.0))
 
     def filter_config(self, config: FilterConfig | None = None) -> FilterConfig:
-        """``config`` (default ``FitConfig().init``) with the fitted observation noise σ and the spin prior of
-        the initial fit set to :meth:`spin_prior`: the filter's 12-sample initialisation then starts from the setup's spin instead
-        of ω = 0 ± 500 rad/s, which 0.2 s of flight cannot resolve (the Magnus term is small over it)."""
+        """``config`` (default ``FitConfig().init``) with the observation noise per axis from the residuals
+        (:attr:`noise`; the gate in σ then means what it says) and the spin prior of the initial fit set to
+        :meth:`spin_prior`: the filter's start then begins from the setup's spin instead of ω = 0 ± 500
+        rad/s, which 0.2 s of flight cannot resolve (the Magnus term is small over it)."""
         config = FitConfig().init if config is None else config
         med, std = self.spin_prior()
         spin = tuple(float(v) for v in med)
-        return dataclasses.replace(config, spin_prior=spin, spin_prior_std=std, obs_noise=float(self.sigma))
+        noise = self.noise if self.noise is not None and np.all(np.isfinite(self.noise)) else None
+        obs = float(self.sigma) if noise is None else tuple(float(max(v, 1e-4)) for v in noise)
+        return dataclasses.replace(config, spin_prior=spin, spin_prior_std=std, obs_noise=obs)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON summary (no arrays of per-sample size)."""
@@ -92,12 +106,22 @@ class FitResult(NamedTuple):
                     "free": bool(f),
                     "estimate": float(e),
                     "stderr": fin(se),
+                    "stderr_cluster": fin(sc),
                     "base": float(b),
+                    "written": float(b) if n in (self.withheld or {}) else float(e),
+                    "withheld": (self.withheld or {}).get(n),
                     "flags": self.flags.get(n, []),
                     "spin_vif": fin(v),
                 }
-                for n, f, e, se, b, v in zip(
-                    self.names, self.free, self.estimate, self.stderr, self.base, self.vif, strict=True
+                for n, f, e, se, sc, b, v in zip(
+                    self.names,
+                    self.free,
+                    self.estimate,
+                    self.stderr,
+                    np.full(len(self.names), np.nan) if self.stderr_cluster is None else self.stderr_cluster,
+                    self.base,
+                    self.vif,
+                    strict=True,
                 )
             },
             "trials": {
@@ -107,6 +131,7 @@ class FitResult(NamedTuple):
                 "status": [int(s) for s in self.trial_status],
                 "outliers": [int(c) for c in np.sum(self.weights < 0.1, axis=1)],
             },
+            "noise_m": None if self.noise is None else [float(v) for v in self.noise],
             "spin_prior": {"mean_rad_s": self.spin_prior()[0].tolist(), "std_rad_s": self.spin_prior()[1]},
             "history": [float(c) for c in self.history],
         }
@@ -138,7 +163,19 @@ def build_result(
             flags.setdefault(n, []).append("no racket strike in the data: kept fixed")
     rms = np.sqrt(np.sum(w * np.sum(e * e, -1), 1) / np.maximum(np.sum(w, 1), 1e-12))
     fitted = np.asarray(trials.pos) + e
-    out_params = with_globals(params, [float(v) for v in theta])
+    fit_params = with_globals(params, [float(v) for v in theta])
+    stderr_cluster = cluster_stderr(solved.blocks, schur, free.astype(bool), n_trials)
+    noise = noise_per_axis(e, mask_n, 9 * n_trials + n_free)
+    rolling = (0, 0)
+    if free[NAMES.index("ball.table_friction")]:
+        t_n = np.asarray(trials.t, float)
+        durations = t_n[np.arange(n_trials), np.maximum(np.asarray(trials.lengths) - 1, 0)] - t_n[:, 0]
+        rolling = rolling_share(z[:, :6], z[:, 6:], durations, fit_params)
+    kept = withheld(theta, stderr, free.astype(bool), flags, rolling)
+    for name, why in kept.items():
+        flags.setdefault(name, []).append(f"withheld (base value written): {why}")
+    written = np.where([n in kept for n in NAMES], base, theta)
+    out_params = with_globals(params, [float(v) for v in written])
     return FitResult(
         params=out_params,
         names=NAMES,
@@ -161,6 +198,9 @@ def build_result(
         trial_status=np.where(np.asarray(init_ok)[:n_trials], 0, 1),
         model=model,
         n_obs=n_obs,
+        stderr_cluster=stderr_cluster,
+        noise=noise,
+        withheld=kept,
     )
 
 
