@@ -46,6 +46,16 @@ _ENGINE = typer.Option(
 _DT = typer.Option(0.002, "--dt", help="Rollout engine: the simulator's control tick, s.")
 _OUT = typer.Option(Path("fit-results"), "--out", help="Output folder.")
 _PLOTS = typer.Option(True, "--plots/--no-plots", help="Write PNG plots.")
+_BOOTSTRAP = typer.Option(
+    0, "--bootstrap", help="Refit N resamples of the trials (with replacement, --seed) and report their spread."
+)
+_HOLDOUT = typer.Option(
+    0,
+    "--holdout",
+    help="K-fold by trial (--seed): the held-out error predicting each trial from its 0.2 s start, fitted vs base"
+    " (the honest figure; K refits, 0: off).",
+)
+_SEED = typer.Option(0, "--seed", help="Seed of --bootstrap and --holdout.")
 
 
 @app.command("fit")
@@ -60,13 +70,20 @@ def fit(
     dt: float = _DT,
     out: Path = _OUT,
     plots: bool = _PLOTS,
+    bootstrap: int = _BOOTSTRAP,
+    holdout: int = _HOLDOUT,
+    seed: int = _SEED,
 ) -> None:
     """Fit C_D, μ_t, ε_t, z_T (and κ, ε_r with racket data) to the raw observations; write params.toml,
     fit.json and plots. g and C_L stay at the base values unless named in --estimate. With --engine rollout
-    the model is the simulator's own ball, and params.toml is the simulator calibrated to the data."""
+    the model is the simulator's own ball, and params.toml is the simulator calibrated to the data.
+
+    Standard errors: Gauss–Newton and cluster-robust by trial (the honest one); a parameter at a fitting
+    bound, at the rolling cap or unidentifiable is withheld (params.toml keeps its base value; the reason is
+    printed and in fit.json). params.toml's [filter] section holds the observation noise per axis (MAD of
+    the residuals) and the spin prior for the EKF (ttjax.estimation.filter_file.load_filter)."""
     configure_jax(True)
     from rich.console import Console
-    from rich.table import Table
 
     from ttjax.data import DataError, check_geometry, concat_trials, count_outliers, load_sessions
     from ttjax.params import Params, ParamsError, load_params, save_params
@@ -100,10 +117,14 @@ def fit(
         _fail(console, f"--engine: unknown {engine!r} (expected direct or rollout)")
     if not dt > 0:
         _fail(console, f"--dt: must be positive, got {dt}")
+    if bootstrap < 0 or bootstrap == 1:
+        _fail(console, f"--bootstrap: expected 0 (off) or at least 2 resamples, got {bootstrap}")
+    if holdout < 0 or holdout == 1:
+        _fail(console, f"--holdout: expected 0 (off) or at least 2 folds, got {holdout}")
 
+    from ttjax.estimation.filter_file import save_filter
     from ttjax.estimation.parameters import resolve
     from ttjax.estimation.sysid import fit as fit_trials
-    from ttjax.params import PARAMETERS
 
     names = None if estimate is None else [n for n in estimate.split(",") if n.strip()]
     try:
@@ -114,33 +135,41 @@ def fit(
         rollout = dict(dt=dt) if engine == "rollout" else {}
         result = fit_trials(trials, engine=engine, model=model, estimate=names, params=base, **rollout)
 
-    how = f"rollouts at dt = {dt * 1e3:g} ms" if engine == "rollout" else "direct"
-    table = Table(
-        title=f"ttjax fit ({how}) — {trials.n_trials} trials, {result.n_obs} observations,"
-        f" σ = {result.sigma * 1e3:.1f} mm"
-    )
-    for c in ("parameter", "estimate", "± SE", "base", "note"):
-        table.add_column(c, justify="right" if c not in ("parameter", "note") else "left")
-    for i, name in enumerate(result.names):
-        se = result.stderr[i]
-        table.add_row(
-            f"{PARAMETERS[name].label} ({name})",
-            f"{result.estimate[i]:.5g}",
-            f"{se:.2g}" if result.free[i] and se == se else "fixed",
-            f"{result.base[i]:.5g}",
-            "; ".join(result.flags.get(name, [])),
-        )
-    console.print(table)
+    fit_kwargs = dict(engine=engine, model=model, estimate=names, params=base, **rollout)
+    spread = None
+    if bootstrap:
+        from ttjax.estimation.resample import bootstrap as boot
+
+        with console.status(f"bootstrap: {bootstrap} refits"):
+            spread = boot(trials, bootstrap, seed=seed, **fit_kwargs)
+    _print_table(console, result, trials, engine, dt, spread)
     spin, spin_std = result.spin_prior()
+    noise = result.filter_config().obs_noise
     console.print(
-        f"spin prior for the filter (fit.json 'spin_prior'): ω = ({', '.join(f'{v:.0f}' for v in spin)})"
-        f" ± {spin_std:.0f} rad/s; use it with ttjax.estimation.report.FitResult.filter_config",
+        f"for the EKF (params.toml \\[filter]): ω = ({', '.join(f'{v:.0f}' for v in spin)}) ± {spin_std:.0f} rad/s,"
+        f" observation σ = ({', '.join(f'{v * 1e3:.1f}' for v in noise)}) mm",
         highlight=False,
     )
+    held = None
+    if holdout:
+        from ttjax.estimation.resample import holdout as held_out
+
+        with console.status(f"held-out error: {holdout} folds"):
+            held = held_out(trials, holdout, seed=seed, **fit_kwargs)
+        console.print(
+            f"held-out ({holdout} folds by trial): mean error predicting each trial from its 0.2 s start"
+            f" {held['fitted_m'] * 100:.2f} cm fitted vs {held['base_m'] * 100:.2f} cm base",
+            highlight=False,
+        )
 
     out.mkdir(parents=True, exist_ok=True)
     save_params(result.params, out / "params.toml")
+    save_filter(result.filter_config(), out / "params.toml")
     record = result.to_dict()
+    if spread is not None:
+        record["bootstrap"] = {"n": bootstrap, "seed": seed, "stderr": [_finite(v) for v in spread["stderr"]]}
+    if held is not None:
+        record["holdout"] = held
     record["engine"] = engine
     record["parameter_set"] = model
     if engine == "rollout":
@@ -154,6 +183,48 @@ def fit(
             record["prediction_error"] = _plots(trials, result, base, out)
     (out / "fit.json").write_text(json.dumps(record, indent=2) + "\n")
     console.print(f"wrote {out / 'params.toml'}, {out / 'fit.json'}" + (", plots" if plots else ""))
+
+
+def _finite(v) -> float | None:
+    return float(v) if v == v else None
+
+
+def _se(free: bool, se: float) -> str:
+    """A standard error as printed: "fixed" only for a fixed parameter; "n/a" for a free one without one."""
+    if not free:
+        return "fixed"
+    return f"{se:.2g}" if se == se else "n/a"
+
+
+def _print_table(console, result, trials, engine: str, dt: float, spread) -> None:
+    """The estimates with both standard errors (and the bootstrap's), the value written and the flags."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ttjax.params import PARAMETERS
+
+    how = f"rollouts at dt = {dt * 1e3:g} ms" if engine == "rollout" else "direct"
+    table = Table(
+        title=f"ttjax fit ({how}) — {trials.n_trials} trials, {result.n_obs} observations,"
+        f" σ = {result.sigma * 1e3:.1f} mm"
+    )
+    cols = ["parameter", "estimate", "± SE (GN)", "± SE (trials)"] + (["± SE (boot)"] if spread else [])
+    for c in cols + ["written", "note"]:
+        table.add_column(c, justify="right" if c not in ("parameter", "note") else "left")
+    withheld = result.withheld or {}
+    for i, name in enumerate(result.names):
+        free = bool(result.free[i])
+        row = [f"{PARAMETERS[name].label} ({name})", f"{result.estimate[i]:.5g}", _se(free, result.stderr[i])]
+        row.append(_se(free, result.stderr_cluster[i]))
+        if spread:
+            row.append(_se(free, spread["stderr"][i]))
+        written = result.base[i] if name in withheld or not free else result.estimate[i]
+        row += [
+            f"{written:.5g}" + (" (base)" if name in withheld else ""),
+            escape("; ".join(result.flags.get(name, []))),
+        ]
+        table.add_row(*row)
+    console.print(table)
 
 
 def _say(console, label: str, message: str) -> None:
@@ -209,8 +280,10 @@ def _plots(trials, result, base, out: Path) -> dict:
     cfg = FitConfig().init
     ks = [k for k in (4, 6, 8, 12, 16, 20, 25, 30) if k < int(np.min(np.asarray(trials.lengths)))]
     fitted_cfg = result.filter_config(cfg)  # the fitted spin prior and σ, too
-    fitted = [float(np.mean(predict_rest(trials, result.params, k, fitted_cfg))) for k in ks]
-    default = [float(np.mean(predict_rest(trials, base, k, cfg))) for k in ks]
+    # every k in one filter run: the trials repeated once per k, each copy cut at its own k
+    stacked, kk = trials.select(np.tile(np.arange(trials.n_trials), len(ks))), np.repeat(ks, trials.n_trials)
+    per_k = lambda p, c: predict_rest(stacked, p, kk, c).reshape(len(ks), -1).mean(1).tolist()
+    fitted, default = per_k(result.params, fitted_cfg), per_k(base, cfg)
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(ks, np.array(fitted) * 100, "o-", label="fitted parameters and spin prior")
     ax.plot(ks, np.array(default) * 100, "s--", label="base parameters")

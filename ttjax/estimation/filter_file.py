@@ -74,7 +74,9 @@ def load_filter(path: str | Path, base: FilterConfig | None = None) -> FilterCon
         ok = len(values) in ((1, 3) if key == "obs_noise" else (n,))
         ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values)
         if not ok or (key != "spin_prior" and not all(v > 0 for v in values)):
-            raise ParamsError(f"{path}: {SECTION}.{key}: expected {n} finite number(s){'' if key == 'spin_prior' else ' > 0'}")
+            raise ParamsError(
+                f"{path}: {SECTION}.{key}: expected {n} finite number(s){'' if key == 'spin_prior' else ' > 0'}"
+            )
         fields[key] = float(values[0]) if n == 1 or len(values) == 1 else tuple(float(v) for v in values)
     return dataclasses.replace(base, **fields)
 
