@@ -155,16 +155,20 @@ def test_filter_section_round_trip(tmp_path):
 
 
 def test_noise_per_axis_is_robust():
-    """MAD σ per axis of Gaussian residuals (2, 4, 8 mm) with 5 % gross outliers, within 5 % (n = 6000)."""
+    """MAD σ per axis of Gaussian residuals (2, 4, 8 mm) with 5 % gross outliers of either sign: the closed
+    form of the MAD under that contamination, σ Φ⁻¹(½ + ¼/(1 − ε)) / Φ⁻¹(¾) (+6 %), to 3 % (n = 16000)."""
+    from scipy.stats import norm
+
     rng = np.random.default_rng(1)
-    e = rng.normal(size=(20, 300, 3)) * np.array([0.002, 0.004, 0.008])
-    bad = rng.random((20, 300)) < 0.05
-    e[bad] += 0.3
-    mask = np.ones((20, 300), bool)
-    mask[:, 250:] = False
-    e[:, 250:] = 5.0  # padding: ignored
-    sig = noise_per_axis(e, mask, 0)
-    np.testing.assert_allclose(sig, [0.002, 0.004, 0.008], rtol=0.05)
+    sig = np.array([0.002, 0.004, 0.008])
+    e = rng.normal(size=(20, 1000, 3)) * sig
+    bad = rng.random((20, 1000)) < 0.05
+    e[bad] += 0.3 * rng.choice([-1.0, 1.0], size=(int(bad.sum()), 3))
+    mask = np.ones((20, 1000), bool)
+    mask[:, 800:] = False
+    e[:, 800:] = 5.0  # padding: ignored
+    expect = sig * norm.ppf(0.5 + 0.25 / (1 - 0.05)) / norm.ppf(0.75)
+    np.testing.assert_allclose(noise_per_axis(e, mask, 0), expect, rtol=0.03)
 
 
 @pytest.mark.slow

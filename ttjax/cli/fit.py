@@ -283,7 +283,7 @@ def _plots(trials, result, base, out: Path) -> dict:
     # every k in one filter run: the trials repeated once per k, each copy cut at its own k
     stacked, kk = trials.select(np.tile(np.arange(trials.n_trials), len(ks))), np.repeat(ks, trials.n_trials)
     per_k = lambda p, c: predict_rest(stacked, p, kk, c).reshape(len(ks), -1).mean(1).tolist()
-    fitted, default = per_k(result.params, fitted_cfg), per_k(base, cfg)
+    fitted, default = (per_k(result.params, fitted_cfg), per_k(base, cfg)) if ks else ([], [])
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(ks, np.array(fitted) * 100, "o-", label="fitted parameters and spin prior")
     ax.plot(ks, np.array(default) * 100, "s--", label="base parameters")

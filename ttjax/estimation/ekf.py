@@ -148,14 +148,17 @@ class FilterConfig:
 
 
 def config_data(config: FilterConfig, dtype) -> FilterConfig:
-    """``config`` with its data fields as arrays of fixed dtypes (floats ``dtype``, ``init_min`` int32,
-    ``estimate_spin`` bool), so that every setting of them hits the same compiled program."""
+    """``config`` with its data fields as arrays of fixed shapes and dtypes (floats ``dtype``, ``obs_noise``
+    (3,), ``spin_prior`` (3,), ``init_min`` int32, ``estimate_spin`` bool), so that every setting of them hits
+    the same compiled program."""
     kinds = {"init_min": jnp.int32, "estimate_spin": bool}
     fields = {
         f: jax.tree.map(lambda a, f=f: jnp.asarray(a, kinds.get(f, dtype)), getattr(config, f))
-        for f in ("init_window", "init_min", "obs_noise", "process_noise", "gate", "reset_gap", "spin_prior")
-        + ("spin_prior_std", "estimate_spin", "reset_vel_std", "robust_scale")
+        for f in ("init_window", "init_min", "process_noise", "gate", "reset_gap", "spin_prior_std")
+        + ("estimate_spin", "reset_vel_std", "robust_scale")
     }
+    fields["obs_noise"] = obs_sigma(config, dtype)  # always per axis: a scalar and a triple share a program
+    fields["spin_prior"] = jnp.asarray(config.spin_prior, dtype)
     return dataclasses.replace(config, **fields)
 
 

@@ -10,6 +10,7 @@ comes from the Gauss–Newton Hessian. Used by the EKF (``ttjax.estimation.ekf``
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
@@ -24,8 +25,9 @@ if TYPE_CHECKING:  # the configuration is the filter's; no import at run time (n
 
 __all__ = ["InitFit", "fit_initial", "init_count", "init_mask"]
 
-INIT_BUCKET = 4
-"""The static length of the start window is rounded up to a multiple of this (fewer compiled shapes)."""
+INIT_BUCKET = 8
+"""The static length of the start window is rounded up to a power of two, at least this (so that windows
+of 0.1–0.25 s at 60 Hz, or 0.2 s at 60–75 Hz, share one compiled filter)."""
 
 
 def init_count(t, mask, config: FilterConfig) -> int:
@@ -39,8 +41,8 @@ def init_count(t, mask, config: FilterConfig) -> int:
         return int(min(config.n_init, width))
     inside = np.asarray(init_mask(t, mask, config))
     last = np.max(np.where(inside, np.arange(width), -1), axis=-1, initial=-1)
-    count = max(int(np.max(last, initial=-1)) + 1, 3)
-    return int(min(INIT_BUCKET * -(-count // INIT_BUCKET), width))
+    count = max(int(np.max(last, initial=-1)) + 1, INIT_BUCKET)
+    return int(min(2 ** math.ceil(math.log2(count)), width))
 
 
 def init_mask(t, mask, config: FilterConfig):
