@@ -147,6 +147,9 @@ def test_filter_section_round_trip(tmp_path):
     back = load_filter(path)
     assert back == cfg
     assert load_spin_prior(path) == ((-180.0, 3.5, -10.0), 42.0)
+    from ttjax.cli.plan import spin_option
+
+    assert spin_option(str(path)) == [-180.0, 3.5, -10.0]  # ttjax plan --spin fit/params.toml
     assert load_filter(ttjax.save_params(params, tmp_path / "plain.toml")) == F.FilterConfig()
     bad = tmp_path / "bad.toml"
     bad.write_text("[filter]\nobs_noise = -1.0\n")

@@ -114,11 +114,29 @@ def plan_summary(plan, check, player: str, tolerance: float) -> dict:
     return result
 
 
+def spin_option(spin: str) -> list[float]:
+    """``--spin``: three numbers, or a parameters file whose ``[filter] spin_prior`` (``ttjax fit``) is the spin."""
+    if spin.lower().endswith(".toml"):
+        from ttjax.estimation.filter_file import load_spin_prior
+        from ttjax.params import ParamsError
+
+        try:
+            return list(load_spin_prior(spin)[0])
+        except ParamsError as e:
+            fail(f"--spin: {e}")
+    return vector(spin, 3, "--spin")
+
+
 @app.command("plan")
 def plan_command(
     pos: str = typer.Option(None, "--pos", help="Ball position x,y,z (m), robot-base frame (default: centre gun)."),
     vel: str = typer.Option(None, "--vel", help="Ball velocity vx,vy,vz (m/s) (default: the centre gun's mean)."),
-    spin: str = typer.Option("0,0,0", "--spin", help="Ball spin wx,wy,wz (rad/s); topspin of 3000 rpm: -314,0,0."),
+    spin: str = typer.Option(
+        "0,0,0",
+        "--spin",
+        help="Ball spin wx,wy,wz (rad/s; topspin of 3000 rpm: -314,0,0), or a params.toml of `ttjax fit`: its"
+        " fitted spin prior ([filter] spin_prior).",
+    ),
     player: str = typer.Option("defensive", "--player", help="focused | defensive | vhp."),
     goal: str = typer.Option(
         None, "--goal", help="Landing goal x,y,z of the focused and vhp players (default: court centre)."
@@ -147,7 +165,7 @@ def plan_command(
     mean_pos, mean_vel = gun_mean(DEFAULT_GUN)
     b = list(mean_pos) if pos is None else vector(pos, 3, "--pos")
     v = list(mean_vel) if vel is None else vector(vel, 3, "--vel")
-    w = vector(spin, 3, "--spin")
+    w = spin_option(spin)
     g = None if goal is None else vector(goal, 3, "--goal")
     if t_land is not None and not (math.isfinite(t_land) and t_land > 0.05):
         fail(f"--t-land: must be a flight time above 0.05 s, got {t_land:g}")
