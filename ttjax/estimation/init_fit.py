@@ -47,11 +47,11 @@ def init_count(t, mask, config: FilterConfig) -> int:
 
 def init_mask(t, mask, config: FilterConfig):
     """(…, L) the observations of the start window: the observed samples within ``config.init_window`` s of a
-    trial's first observation, or among its first ``config.init_min`` observations (traced in both; all of
-    ``mask`` where ``config.n_init`` is set)."""
-    if config.n_init is not None:
-        return mask
+    trial's first observation, or among its first ``config.init_min`` observations (traced in both; the
+    first ``config.n_init`` samples where that is set)."""
     xp = jnp if isinstance(t, jax.Array) or isinstance(config.init_window, jax.Array) else np
+    if config.n_init is not None:
+        return mask & (xp.arange(mask.shape[-1]) < config.n_init)
     first = xp.argmax(mask, axis=-1)
     t0 = xp.take_along_axis(t, first[..., None], axis=-1)
     rank = xp.cumsum(mask, axis=-1) - 1
