@@ -11,17 +11,15 @@ comes from the Gauss–Newton Hessian. Used by the EKF (``ttjax.estimation.ekf``
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ttjax.estimation.filter_config import FilterConfig, obs_sigma
 from ttjax.params import Params
 from ttjax.physics.transition import trajectory_jac
-
-if TYPE_CHECKING:  # the configuration is the filter's; no import at run time (no circle)
-    from ttjax.estimation.ekf import FilterConfig
 
 __all__ = ["InitFit", "fit_initial", "init_count", "init_mask"]
 
@@ -108,7 +106,7 @@ def fit_initial(t: jax.Array, pos: jax.Array, mask: jax.Array, params: Params, c
     """
     dtype = pos.dtype
     mask = init_mask(t, mask, config)
-    sigma = jnp.broadcast_to(jnp.asarray(config.obs_noise, dtype), (3,))
+    sigma = obs_sigma(config, dtype)
     c = config.robust_scale
     prior = jnp.asarray(config.spin_prior, dtype)
     prior_std = jnp.where(config.estimate_spin, config.spin_prior_std, 1e-6)
