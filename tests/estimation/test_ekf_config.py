@@ -3,6 +3,7 @@ every noise, gate and prior), on synthetic launcher trials with known parameters
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
 
@@ -82,5 +83,7 @@ def test_gate_matches_the_chi2_quantile():
     """The traced gate accepts exactly up to the χ²₃ quantile of the 2σ two-sided tail (d² = 8.0249)."""
     d2 = F.FilterConfig().gate_d2
     assert d2 == pytest.approx(8.0249, abs=1e-3)
-    acc = np.asarray(F.gate_accepts(np.array([d2 * (1 - 1e-9), d2 * (1 + 1e-9)]), 2.0))
-    assert acc.tolist() == [True, False]
+    nis = np.array([d2 * (1 - 1e-9), d2 * (1 + 1e-9)])
+    traced = jax.jit(F.gate_accepts)(nis, 2.0)  # the filter's path: the gate is data
+    assert np.asarray(traced).tolist() == [True, False]
+    assert np.asarray(F.gate_accepts(nis, 2.0)).tolist() == [True, False]  # a constant gate (the closed loop)

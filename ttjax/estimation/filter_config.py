@@ -107,6 +107,8 @@ def gate_accepts(nis: jax.Array, gate) -> jax.Array:
     of ``nis`` is at least the two-sided 1-D Gaussian tail of ``gate`` (traced in ``gate``; d² ≤ 8.03 at 2σ)."""
     if gate is None:
         return jnp.ones(jnp.shape(nis), bool)
+    if isinstance(gate, int | float):  # a constant (the closed loop's static config): the quantile, once
+        return nis <= dataclasses.replace(FilterConfig(), gate=float(gate)).gate_d2
     tail = jax.scipy.special.gammaincc(1.5, 0.5 * jnp.maximum(nis, 0.0))
     return tail >= jax.scipy.special.erfc(jnp.asarray(gate, tail.dtype) / math.sqrt(2.0))
 
