@@ -37,6 +37,7 @@ def test_fit_example_recovers_the_generators_parameters(tmp_path, example_genera
     for name, base_value in _BASE.items():
         p = fitted[name]
         assert p["free"] and p["base"] == base_value and not p["flags"], p
+        assert p["withheld"] is None and p["written"] == p["estimate"] and p["stderr_cluster"] > 0, p
         assert abs(p["estimate"] - base_value) > 10 * p["stderr"], f"{name} stayed at its base value"
         if name in truth:
             assert abs(p["estimate"] - truth[name]) < 4 * p["stderr"], (name, p, truth[name])
@@ -48,10 +49,23 @@ def test_fit_example_recovers_the_generators_parameters(tmp_path, example_genera
     assert len(errors["k"]) >= 3 and np.all(np.array(errors["fitted_m"]) < np.array(errors["base_m"]))
     assert fitted["ball.gravity"]["free"] is False  # known physics unless --estimate names it
     assert len(record["spin_prior"]["mean_rad_s"]) == 3
+    from ttjax.estimation.filter_file import load_filter  # the [filter] section: the EKF's noise and spin prior
+
+    cfg = load_filter(out / "params.toml")
+    assert cfg.obs_noise == pytest.approx(tuple(record["noise_m"]))
+    assert cfg.spin_prior == pytest.approx(tuple(record["spin_prior"]["mean_rad_s"]))
     # Outliers are recorded samples (the example's shorter trials have up to 6 padding samples; no outliers).
     assert len(record["trials"]["outliers"]) == 5 and max(record["trials"]["outliers"]) <= 1
     assert record["geometry"][0]["warnings"] == [] and record["geometry"][0]["n_bounces"] == 5
     assert "data: " in r.output and "5 bounces at z = -0.890 m" in r.output
+
+
+def test_se_column_never_says_fixed_for_a_free_parameter():
+    from ttjax.cli.fit import se_text
+
+    assert se_text(False, float("nan")) == "fixed"
+    assert se_text(True, float("nan")) == "n/a"  # free, no finite SE: the note says why (withheld)
+    assert se_text(True, 0.00123) == "0.0012"
 
 
 def _clean_error(r, *words: str) -> str:

@@ -189,7 +189,7 @@ def _finite(v) -> float | None:
     return float(v) if v == v else None
 
 
-def _se(free: bool, se: float) -> str:
+def se_text(free: bool, se: float) -> str:
     """A standard error as printed: "fixed" only for a fixed parameter; "n/a" for a free one without one."""
     if not free:
         return "fixed"
@@ -214,10 +214,10 @@ def _print_table(console, result, trials, engine: str, dt: float, spread) -> Non
     withheld = result.withheld or {}
     for i, name in enumerate(result.names):
         free = bool(result.free[i])
-        row = [f"{PARAMETERS[name].label} ({name})", f"{result.estimate[i]:.5g}", _se(free, result.stderr[i])]
-        row.append(_se(free, result.stderr_cluster[i]))
+        row = [f"{PARAMETERS[name].label} ({name})", f"{result.estimate[i]:.5g}", se_text(free, result.stderr[i])]
+        row.append(se_text(free, result.stderr_cluster[i]))
         if spread:
-            row.append(_se(free, spread["stderr"][i]))
+            row.append(se_text(free, spread["stderr"][i]))
         written = result.base[i] if name in withheld or not free else result.estimate[i]
         row += [
             f"{written:.5g}" + (" (base)" if name in withheld else ""),
