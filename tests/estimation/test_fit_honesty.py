@@ -85,6 +85,13 @@ def test_withheld_rules():
     assert "rolls" in withheld(theta, se, free, {}, rolling=(9, 10))["ball.table_friction"]
     assert "ball.table_friction" not in withheld(theta, se, free, {}, rolling=(5, 10))
     assert at_bound(theta, free) == {}
+    # flight-only data (no fitted bounce with samples after it): the rebound globals are not seen
+    se[eps] = 0.01
+    none = withheld(theta, se, free, {}, rolling=(0, 0))
+    assert set(none) == {"ball.table_friction", "ball.table_restitution"} and "no fitted flight" in none[NAMES[eps]]
+    # ε_t = 0.12 ± 0.16 (as on a real flight-only session): ± 2 SE spans its plausible range [0.6, 1]
+    theta[eps], se[eps] = 0.12, 0.16
+    assert "plausible range" in withheld(theta, se, free, {}, rolling=(0, 10))["ball.table_restitution"]
 
 
 def test_cluster_stderr_closed_form():

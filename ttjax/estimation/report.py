@@ -11,7 +11,7 @@ import numpy as np
 
 from ttjax.estimation.clustered import cluster_stderr, noise_per_axis
 from ttjax.estimation.ekf import FilterConfig
-from ttjax.estimation.parameters import GLOBALS, NAMES, PLAUSIBLE, VIF_LIMIT, with_globals
+from ttjax.estimation.parameters import GLOBALS, MODELS, NAMES, PLAUSIBLE, VIF_LIMIT, with_globals
 from ttjax.estimation.problem import FitConfig
 from ttjax.estimation.validity import rolling_share, withheld
 from ttjax.optim.least_squares import Solution
@@ -166,11 +166,12 @@ def build_result(
     fit_params = with_globals(params, [float(v) for v in theta])
     stderr_cluster = cluster_stderr(solved.blocks, schur, free.astype(bool), n_trials)
     noise = noise_per_axis(e, mask_n, 9 * n_trials + n_free)
-    rolling = (0, 0)
-    if free[NAMES.index("ball.table_friction")]:
+    rolling = None
+    if any(free[NAMES.index(n)] for n in MODELS["bounce"]):  # bounces seen, with two samples after them
         t_n = np.asarray(trials.t, float)
         durations = t_n[np.arange(n_trials), np.maximum(np.asarray(trials.lengths) - 1, 0)] - t_n[:, 0]
-        rolling = rolling_share(z[:, :6], z[:, 6:], durations, fit_params)
+        step = float(np.median(np.diff(t_n, axis=1))) if t_n.shape[1] > 1 else 0.0
+        rolling = rolling_share(z[:, :6], z[:, 6:], durations, fit_params, margin=1.5 * step)
     kept = withheld(theta, stderr, free.astype(bool), flags, rolling)
     for name, why in kept.items():
         flags.setdefault(name, []).append(f"withheld (base value written): {why}")

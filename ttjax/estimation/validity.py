@@ -19,15 +19,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ttjax.estimation.parameters import LOWER, NAMES, UPPER
+from ttjax.estimation.parameters import LOWER, MODELS, NAMES, PLAUSIBLE, UPPER
 
-__all__ = ["BOUND_TOL", "ROLLING_SHARE", "UNIDENTIFIABLE", "at_bound", "rolling_share", "withheld"]
+__all__ = [
+    "BOUND_TOL",
+    "IDENT_FRACTION",
+    "ROLLING_SHARE",
+    "UNIDENTIFIABLE",
+    "at_bound",
+    "rolling_share",
+    "withheld",
+]
 
 BOUND_TOL = 1e-3
 """An estimate within this fraction of its box width of a bound is "at the bound" (μ_t ∈ [0, 2]: 0.002)."""
 
 ROLLING_SHARE = 0.8
 """μ_t is withheld when at least this share of the fitted bounces roll (α at the cap)."""
+
+IDENT_FRACTION = 0.25
+"""A standard error above this fraction of the plausible range (``PLAUSIBLE``) withholds the estimate."""
 
 UNIDENTIFIABLE = ("zero gradient", "near-null direction")
 """Substrings of the identifiability flags that withhold an estimate."""
@@ -47,10 +58,11 @@ def at_bound(theta, free) -> dict[str, str]:
     return out
 
 
-def rolling_share(state0, spin, durations, params) -> tuple[int, int]:
-    """(rolling, bouncing): how many of the trials' fitted flights bounce on the table within their recorded
-    ``durations`` (n,) s, and at how many of those bounces the rebound rolls (α at the 2/5 cap), flown from
-    the fitted (b₀, ḃ₀) ``state0`` (n, 6) and ``spin`` (n, 3) with ``params``."""
+def rolling_share(state0, spin, durations, params, margin: float = 0.0) -> tuple[int, int]:
+    """(rolling, bouncing): how many of the trials' fitted flights bounce on the table at least ``margin`` s
+    before the end of their recorded ``durations`` (n,) s (so that the rebound is observed), and at how many
+    of those bounces the rebound rolls (α at the 2/5 cap), flown from the fitted (b₀, ḃ₀) ``state0`` (n, 6)
+    and ``spin`` (n, 3) with ``params``."""
     import jax.numpy as jnp
 
     from ttjax.physics.ball import ROLLING_CAP
@@ -61,7 +73,7 @@ def rolling_share(state0, spin, durations, params) -> tuple[int, int]:
     pred = predict(s0[:, :3], s0[:, 3:], jnp.asarray(spin), params, dt=0.005, horizon=horizon, integrator="rk4")
     pred_events = pred.table
     vel, w = np.asarray(pred_events.vel), np.asarray(spin)
-    bounce = np.asarray(pred.bounced) & (np.asarray(pred_events.time) <= np.asarray(durations))
+    bounce = np.asarray(pred.bounced) & (np.asarray(pred_events.time) <= np.asarray(durations) - margin)
     r = float(params.ball.ball_radius)
     slip = np.hypot(vel[:, 0] - r * w[:, 1], vel[:, 1] + r * w[:, 0])
     mu, eps = float(params.ball.table_friction), float(params.ball.table_restitution)
@@ -69,23 +81,34 @@ def rolling_share(state0, spin, durations, params) -> tuple[int, int]:
     return int(np.sum(rolls & bounce)), int(np.sum(bounce))
 
 
-def withheld(theta, stderr, free, flags: dict[str, list[str]], rolling: tuple[int, int] = (0, 0)) -> dict[str, str]:
+def withheld(
+    theta, stderr, free, flags: dict[str, list[str]], rolling: tuple[int, int] | None = None
+) -> dict[str, str]:
     """{name: reason} of the free globals not to be written as estimates (see the module docstring).
 
     Args: theta, stderr, free (8,) in ``NAMES`` order; flags: the identifiability flags; rolling: the
-    (rolling, bouncing) counts of :func:`rolling_share`.
+    (rolling, bouncing) counts of :func:`rolling_share` (None: not known, no bounce rules).
     """
     out = at_bound(theta, free)
+    no_bounce = rolling is not None and rolling[1] == 0
     for j, name in enumerate(NAMES):
         if not free[j] or name in out:
             continue
         bad = [f for f in flags.get(name, []) if any(u in f for u in UNIDENTIFIABLE)]
-        if bad:
+        width = PLAUSIBLE[name][1] - PLAUSIBLE[name][0]
+        if no_bounce and name in MODELS["bounce"]:
+            out[name] = "no fitted flight bounces on the table with observations after it: the data do not see it"
+        elif bad:
             out[name] = "unidentifiable: " + bad[0]
         elif not np.isfinite(stderr[j]):
             out[name] = "unidentifiable: no finite standard error"
+        elif stderr[j] > IDENT_FRACTION * width:
+            out[name] = (
+                f"unidentifiable: standard error {stderr[j]:.3g} above {IDENT_FRACTION:g} of its plausible range"
+                f" ({width:g})"
+            )
     mu = NAMES.index("ball.table_friction")
-    n_roll, n_bounce = rolling
+    n_roll, n_bounce = (0, 0) if rolling is None else rolling
     if free[mu] and "ball.table_friction" not in out and n_bounce and n_roll >= ROLLING_SHARE * n_bounce:
         out["ball.table_friction"] = (
             f"the bounce rolls (α at the 2/5 cap) in {n_roll} of {n_bounce} bounces: the rebound does not depend on μ_t"
