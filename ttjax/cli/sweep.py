@@ -29,6 +29,13 @@ def sweep(
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write PNG plots after the run.")] = True,
     x64: Annotated[bool, typer.Option("--x64/--x32", help="Simulate in float64 or float32.")] = True,
     check: Annotated[bool, typer.Option("--check", help="Validate the config, print the plan and exit.")] = False,
+    devices: Annotated[
+        str, typer.Option("--devices", help="Devices each chunk's trials are split over: all | N (first N local).")
+    ] = "all",
+    ray: Annotated[
+        str | None,
+        typer.Option("--ray", help="Run the chunks as tasks of a Ray cluster: auto | local | ADDRESS (docs/sweep.md)."),
+    ] = None,
 ) -> None:
     """Grid or random sweep over players, ball guns, noise, spin, model mismatch, re-planning, goal, T_land and
     seeds. Writes one Parquet file per chunk (resumable), a summary CSV/JSON and plots."""
@@ -39,6 +46,10 @@ def sweep(
         typer.echo("ttjax sweep: --out needs a single config (each config has its own sweep.out)", err=True)
         raise typer.Exit(2)
     try:
+        if ray is not None:
+            from ttjax.experiments.distributed import require_ray
+
+            require_ray()
         cfgs = [load_sweep(p, trials, chunk) for p in paths]  # every config is validated before anything runs
         dests = [Path(c.out) if out is None else out for c in cfgs]
         for cfg, dest in zip(cfgs, dests, strict=True):
@@ -58,7 +69,7 @@ def sweep(
     cache: dict = {}
     for cfg, dest in zip(cfgs, dests, strict=True):
         try:
-            run_sweep(cfg, dest, plots=plots, cache=cache)
+            run_sweep(cfg, dest, plots=plots, cache=cache, devices=devices, ray_address=ray)
         except SweepError as e:
             typer.echo(f"ttjax sweep: {e}", err=True)
             raise typer.Exit(2) from None

@@ -44,8 +44,10 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     os.replace(tmp, path)
 
 
-def write_manifest(out: Path, cfg: SweepConfig, chunks: list[dict], done: dict) -> None:
-    """Write the manifest of ``out``: the sweep's fingerprint, its conditions and the finished chunks."""
+def write_manifest(out: Path, cfg: SweepConfig, chunks: list[dict], done: dict, timing: dict | None = None) -> None:
+    """Write the manifest of ``out``: the sweep's fingerprint, its conditions, the finished chunks (``done``:
+    file and rows per chunk) and how each ran (``timing``: seconds, device set, host, whether it compiled;
+    ``ttjax.experiments.execute.ChunkRun``)."""
     body = {
         "name": cfg.name,
         "fingerprint": cfg.fingerprint,
@@ -53,6 +55,7 @@ def write_manifest(out: Path, cfg: SweepConfig, chunks: list[dict], done: dict) 
         "trials_per_condition": cfg.trials,
         "conditions": [dict(c) for c in cfg.conditions],
         "done": done,
+        "timing": {} if timing is None else timing,
     }
     write_atomic(out / MANIFEST_NAME, lambda p: p.write_text(json.dumps(body, indent=1, default=list) + "\n"))
 

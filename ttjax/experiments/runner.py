@@ -10,7 +10,10 @@ into the same folder is refused.
 
 On the CPU the static groups (player × estimator: one compiled program each) run concurrently, one per core
 (``parallel_groups``): XLA compiles and runs such a program on about one core, and compiling dominates a
-small sweep.
+small sweep. A chunk's trials are split over the local devices (``devices``, default all of the default backend:
+``ttjax.experiments.devices``), and with ``ray_address`` each chunk is a task of a Ray cluster
+(``ttjax.experiments.distributed``); either way only this process writes the folder, a chunk once, and the
+manifest's ``timing`` records each chunk's seconds, devices and host (docs/sweep.md#devices-and-clusters).
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ttjax.experiments.checks import SweepError
-from ttjax.experiments.chunks import chunk_inputs, plan_chunks
+from ttjax.experiments.chunks import plan_chunks
+from ttjax.experiments.devices import select_devices
+from ttjax.experiments.execute import MAX_CACHED_SIMULATORS, ChunkRun, Simulators, run_chunk
 from ttjax.experiments.folder import (
     check_destination,
     chunk_name,
@@ -30,14 +35,10 @@ from ttjax.experiments.folder import (
     write_atomic,
     write_manifest,
 )
-from ttjax.experiments.results import results_table
 from ttjax.experiments.schema import SweepConfig
 from ttjax.experiments.summary import summarize
 
 __all__ = ["MAX_CACHED_SIMULATORS", "run_sweep", "parallel_groups"]
-
-MAX_CACHED_SIMULATORS = 12
-"""Compiled simulators a ``run_sweep`` cache keeps (one per player × estimator × [sim] settings)."""
 
 
 def run_sweep(
@@ -48,6 +49,8 @@ def run_sweep(
     stop_after: int | None = None,
     plots: bool = True,
     cache: dict | None = None,
+    devices=None,
+    ray_address: str | None = None,
 ) -> Path:
     """Run (or resume) a sweep; returns the output folder.
 
@@ -57,7 +60,17 @@ def run_sweep(
     are kept across calls (e.g. a resumed run in the same process). ``progress``: a progress bar over trials
     with an ETA, and a notice before each compile. Static groups run concurrently (``parallel_groups``;
     one at a time with ``stop_after``); after an error or Ctrl-C the others stop after their current chunk.
+    ``devices``: the devices each chunk is split over (``ttjax.experiments.devices.select_devices``: None or
+    "all", a count, or a list of devices); the results do not depend on it. ``ray_address``: run the chunks
+    as tasks of a Ray cluster (``"auto"``, ``"local"`` or an address; ``ttjax.experiments.distributed``), the
+    results returned to this process, which writes them.
     """
+    if ray_address is not None:
+        from ttjax.experiments.distributed import require_ray
+
+        require_ray()
+    else:
+        devices = select_devices(devices)
     out = Path(cfg.out if out is None else out)
     check_destination(cfg, out)
     try:
@@ -65,7 +78,7 @@ def run_sweep(
     except OSError as e:
         raise SweepError(f"{out}: cannot create the output folder ({e.strerror})") from None
     with folder_lock(out):
-        _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache)
+        _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache, devices, ray_address)
     return out
 
 
@@ -107,65 +120,58 @@ def _progress(cfg: SweepConfig, total: int, finished: int, work) -> None:
         work(lambda n: bar.advance(task, n), bar.console.print)
 
 
-def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | None, plots: bool, cache: dict):
+def _run_locked(
+    cfg: SweepConfig,
+    out: Path,
+    progress: bool,
+    stop_after: int | None,
+    plots: bool,
+    cache: dict,
+    devices=None,
+    ray_address: str | None = None,
+):
     import jax
     import pyarrow.parquet as pq
-
-    from ttjax.sim.config import SimConfig
-    from ttjax.sim.loop import make_env, make_simulator
 
     old = manifest_of(cfg, out)  # read again under the lock
     chunks = plan_chunks(cfg)
     # A chunk counts as done only if its file exists (the manifest is written after the rename).
     done = {k: v for k, v in (old or {}).get("done", {}).items() if int(k) < len(chunks) and (out / v["file"]).exists()}
-    write_manifest(out, cfg, chunks, done)
+    timing = {k: v for k, v in (old or {}).get("timing", {}).items() if k in done}
+    write_manifest(out, cfg, chunks, done, timing)
     todo = [k for k in range(len(chunks)) if str(k) not in done]
-    dtype = jax.numpy.result_type(float)
-    simulators: dict = cache.setdefault("simulators", {})
-    env_cache: dict = cache.setdefault("envs", {})
     written = 0
-
-    def simulator(static: dict):
-        """The jitted simulator of a static group and the batch sizes it has compiled."""
-        scfg = SimConfig(player=static["player"], estimator=static["estimator"], **cfg.sim)
-        skey = (scfg, str(dtype))
-        if skey not in simulators:
-            while len(simulators) >= MAX_CACHED_SIMULATORS:  # keep memory bounded, drop the oldest
-                simulators.pop(next(iter(simulators)))
-            if scfg.kinematic not in env_cache:
-                env_cache[scfg.kinematic] = make_env(scfg)
-            simulators[skey] = (make_simulator(scfg, env_cache[scfg.kinematic]), set())
-        return simulators[skey]
-
     lock = threading.Lock()  # the simulator cache, the manifest and the counts, shared by the workers
     stop = threading.Event()
 
+    def record(k: int, table, run: ChunkRun) -> None:
+        """Write chunk ``k``'s rows atomically and add it to the manifest (once: a chunk already on disk is
+        left as it is)."""
+        nonlocal written
+        with lock:
+            if str(k) in done:
+                return
+        name = chunk_name(k)
+        write_atomic(out / name, lambda p, t=table: pq.write_table(t, p))
+        with lock:
+            done[str(k)] = {"file": name, "rows": len(chunks[k]["items"])}
+            timing[str(k)] = run.manifest_entry()
+            write_manifest(out, cfg, chunks, done, timing)
+            written += 1
+
+    simulators = Simulators(cache)
+    dtype = jax.numpy.result_type(float)
+
     def run_group(ks: list[int], advance, say):
         """Simulate and write the chunks ``ks`` of one static group, in order."""
-        nonlocal written
         for k in ks:
-            ch = chunks[k]
             with lock:
                 if stop.is_set() or (stop_after is not None and written >= stop_after):
                     return
-                sim, compiled = simulator(ch["static"])
-            if ch["batch"] not in compiled:
-                st = ch["static"]
-                say(
-                    f"compiling the simulator (player {st['player']!r}, estimator {st['estimator']!r},"
-                    f" {ch['batch']} trials per batch) … later chunks reuse it"
-                )
-            keys, conds = chunk_inputs(cfg, ch, dtype)
-            result, _ = sim(keys, conds)
-            compiled.add(ch["batch"])
-            table = results_table(cfg, k, ch["items"], result)
-            name = chunk_name(k)
-            write_atomic(out / name, lambda p, t=table: pq.write_table(t, p))
-            with lock:
-                done[str(k)] = {"file": name, "rows": len(ch["items"])}
-                write_manifest(out, cfg, chunks, done)
-                written += 1
-                advance(len(ch["items"]))
+                simulators.get(cfg, chunks[k]["static"], devices, dtype)  # build it under the lock
+            table, run = run_chunk(cfg, k, chunks[k], simulators, devices, say)
+            record(k, table, run)
+            advance(len(chunks[k]["items"]))
 
     def work(advance, say):
         groups: dict[tuple, list[int]] = {}
@@ -185,7 +191,12 @@ def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | N
                 stop.set()
                 raise
 
-    if progress:
+    if ray_address is not None:  # one Ray task per chunk, with its own progress bar over chunks
+        from ttjax.experiments.distributed import run_chunks_on_ray
+
+        n_new = len(todo) if stop_after is None else min(len(todo), stop_after)
+        run_chunks_on_ray(cfg, chunks, todo[:n_new], record, ray_address, devices=devices, progress=progress)
+    elif progress:
         total = sum(len(ch["items"]) for ch in chunks)
         finished = sum(len(chunks[int(k)]["items"]) for k in done)
         _progress(cfg, total, finished, work)
