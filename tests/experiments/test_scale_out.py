@@ -105,7 +105,9 @@ def test_ray_flag_without_ray_is_a_one_line_error(tmp_path, monkeypatch):
     register_commands()
     res = CliRunner().invoke(app, ["sweep", "--ray", "auto", "--out", str(tmp_path / "x")])
     assert res.exit_code == 2
-    assert res.output.strip().splitlines() == ["ttjax sweep: --ray: ray is not installed; pip install 'ttjax[distributed]' (ray>=2.9)"]
+    assert res.output.strip().splitlines() == [
+        "ttjax sweep: --ray: ray is not installed; pip install 'ttjax[distributed]' (ray>=2.9)"
+    ]
     assert not (tmp_path / "x").exists()
 
 
@@ -153,7 +155,9 @@ def _ray_sweep(cfg, out, task, stop_after=None):
     mp = pytest.MonkeyPatch()
     mp.setattr(distributed, "run_chunks_on_ray", with_task)
     try:
-        return runner.run_sweep(cfg, out, ray_address="auto", devices=1, progress=False, plots=False, stop_after=stop_after)
+        return runner.run_sweep(
+            cfg, out, ray_address="auto", devices=1, progress=False, plots=False, stop_after=stop_after
+        )
     finally:
         mp.undo()
 
@@ -182,3 +186,9 @@ def test_restarted_ray_sweep_simulates_nothing_twice(ray_cluster, runs, tmp_path
     table = read_results(out)
     assert len(set(zip(table.column("condition").to_pylist(), table.column("trial").to_pylist(), strict=True))) == 12
     _same_rows(table, read_results(runs["one"]))
+
+
+def test_bench_device_counts_double_up_to_all():
+    from ttjax.bench.sweep import device_counts
+
+    assert device_counts(1) == [1] and device_counts(4) == [1, 2, 4] and device_counts(6) == [1, 2, 4, 6]

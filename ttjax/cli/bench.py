@@ -187,3 +187,46 @@ def bench_calibrate(
     from ttjax.bench import calibrate
 
     calibrate.run(out=out, n_trials=trials, noise=noise, outliers=outliers, seed=seed)
+
+
+@bench_app.command("sweep")
+def bench_sweep(
+    out: Path = _OUT,
+    devices: str = typer.Option("", help="Comma-separated device counts (default: 1, 2, 4, … up to all local)."),
+    batch_per_device: int = typer.Option(256, help="Trials per device (weak scaling: batch = this x devices)."),
+    player: str = typer.Option("focused", help="Player of the closed loop ('hold' is the cheapest)."),
+    kinematic: bool = typer.Option(True, "--kinematic/--mjx", help="Perfect tracking (a sweep's default) or MJX."),
+    estimator: str = typer.Option("true", help="Estimator of the closed loop: true | ekf."),
+    replan_rate: float = typer.Option(0.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
+    x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 (a sweep's default) or float32."),
+    repeats: int = typer.Option(2, help="Timed repetitions per device count (median reported)."),
+) -> None:
+    """Closed-loop trials per minute against the number of devices a sweep's chunk is split over, with the
+    scaling efficiency (ttjax.bench.sweep)."""
+    at_least(batch_per_device, "--batch-per-device", 1)
+    choices(estimator, "--estimator", ("true", "ekf"))
+    at_least(replan_rate, "--replan-rate", 0.0)
+    at_least(repeats, "--repeats", 1)
+    from ttjax.sim.players import is_player, player_names
+
+    if not is_player(player):
+        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+    configure_jax(x64, cache=False)
+    import jax
+
+    n_local = len(jax.local_devices())
+    sizes = counts(devices, "--devices") if devices else None
+    if sizes is not None and max(sizes) > n_local:
+        fail(f"--devices: {max(sizes)} asked, this host has {n_local} {jax.default_backend()} device(s)")
+    from ttjax.bench import sweep
+
+    sweep.run(
+        out=out,
+        counts=sizes,
+        batch_per_device=batch_per_device,
+        player=player,
+        kinematic=kinematic,
+        estimator=estimator,
+        replan_rate=replan_rate,
+        repeats=repeats,
+    )

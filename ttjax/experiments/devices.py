@@ -1,9 +1,9 @@
-"""A chunk's trials over every local device: a 1-D ``"trials"`` mesh and ``jax.shard_map`` (docs/sweep.md#devices).
+"""A chunk's trials over every local device: ``jax.shard_map`` over a 1-D ``"trials"`` mesh.
 
-A batch function ``fn(keys, conds) -> (TrialResult, _)`` (``ttjax.sim.loop.make_simulator``) is wrapped by
-``shard_trials`` so that its trial axis is split over the devices: the batch is padded to a multiple of the
-device count by repeating its last trial, each device runs ``fn`` on its own slice, and the padding rows are
-dropped after. ``shard_map`` (not GSPMD propagation through ``jit``) because trials never talk to each other:
+(docs/sweep.md#devices-and-clusters.) A batch function ``fn(keys, conds) -> (TrialResult, _)``
+(``ttjax.sim.loop.make_simulator``) is wrapped by ``shard_trials`` so that its trial axis is split over the
+devices: the batch is padded to a multiple of the device count by repeating its last trial, each device runs
+``fn`` on its own slice, and the padding rows are dropped after. ``shard_map`` (not GSPMD propagation through ``jit``) because trials never talk to each other:
 each device runs the whole closed loop on its slice with no collective, and its batch-level ``lax.cond`` s
 (``ttjax.sim.loop``: "does any trial want a plan now?") ask only its own trials.
 

@@ -1,6 +1,6 @@
-"""A sweep's chunks as tasks of a Ray cluster (``ttjax sweep CONFIG --ray auto|local|ADDRESS``; docs/sweep.md).
+"""A sweep's chunks as tasks of a Ray cluster: ``ttjax sweep CONFIG --ray auto|local|ADDRESS``.
 
-Ray (the ``distributed`` extra: ``pip install 'ttjax[distributed]'``) schedules one task per unfinished chunk,
+(docs/sweep.md#devices-and-clusters.) Ray (the ``distributed`` extra: ``pip install 'ttjax[distributed]'``) schedules one task per unfinished chunk,
 pinned to one GPU (``num_gpus=1``) when the cluster has GPUs, else to one CPU. A task runs the chunk through
 ``ttjax.experiments.execute.run_chunk`` on its worker's devices (``CUDA_VISIBLE_DEVICES``: its GPU) and
 *returns* the chunk's rows (a pyarrow Table, a few MB at most) and its ``ChunkRun`` to the driver. Only the
@@ -138,7 +138,14 @@ def _chunk_bar(cfg: SweepConfig, total: int, progress: bool):
     if not progress:
         yield lambda trials, run: None
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     columns = (
         TextColumn(f"sweep {cfg.name} on Ray"),
