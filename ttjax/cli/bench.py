@@ -33,6 +33,17 @@ def bench_ball(
     ball.run(out=out, batches=sizes, horizon=horizon, dt=dt, repeats=repeats)
 
 
+def _check_loop(player: str, estimator: str, replan_rate: float, repeats: int) -> None:
+    """``fail`` naming the option unless the closed loop's options are valid (bench sim, bench sweep)."""
+    choices(estimator, "--estimator", ("true", "ekf"))
+    at_least(replan_rate, "--replan-rate", 0.0)
+    at_least(repeats, "--repeats", 1)
+    from ttjax.sim.players import is_player, player_names
+
+    if not is_player(player):
+        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+
+
 @bench_app.command("sim")
 def bench_sim(
     out: Path = _OUT,
@@ -49,13 +60,7 @@ def bench_sim(
     """Closed-loop trials per minute and env-steps per second per batch size, with bare vmap(mjx.step)."""
     sizes = counts(batches, "--batches")
     at_least(steps, "--steps", 0)
-    choices(estimator, "--estimator", ("true", "ekf"))
-    at_least(replan_rate, "--replan-rate", 0.0)
-    at_least(repeats, "--repeats", 1)
-    from ttjax.sim.players import is_player, player_names
-
-    if not is_player(player):
-        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+    _check_loop(player, estimator, replan_rate, repeats)
     configure_jax(x64, cache=False)
     from ttjax.bench import sim
 
@@ -204,13 +209,7 @@ def bench_sweep(
     """Closed-loop trials per minute against the number of devices a sweep's chunk is split over, with the
     scaling efficiency (ttjax.bench.sweep)."""
     at_least(batch_per_device, "--batch-per-device", 1)
-    choices(estimator, "--estimator", ("true", "ekf"))
-    at_least(replan_rate, "--replan-rate", 0.0)
-    at_least(repeats, "--repeats", 1)
-    from ttjax.sim.players import is_player, player_names
-
-    if not is_player(player):
-        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+    _check_loop(player, estimator, replan_rate, repeats)
     configure_jax(x64, cache=False)
     import jax
 

@@ -23,6 +23,7 @@ from typing import Any
 
 from ttjax.experiments.checks import SweepError
 from ttjax.experiments.execute import Simulators, run_chunk
+from ttjax.experiments.progress import sweep_bar
 from ttjax.experiments.schema import SweepConfig
 
 __all__ = [
@@ -138,25 +139,8 @@ def _chunk_bar(cfg: SweepConfig, total: int, progress: bool):
     if not progress:
         yield lambda trials, run: None
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    columns = (
-        TextColumn(f"sweep {cfg.name} on Ray"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("chunks · {task.fields[trials]} trials · last {task.fields[last]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns) as bar:
+    unit = "chunks · {task.fields[trials]} trials · last {task.fields[last]}"
+    with sweep_bar(f"sweep {cfg.name} on Ray", unit) as bar:
         task = bar.add_task("chunks", total=total, trials=0, last="–")
         counts = {"trials": 0}
 

@@ -35,6 +35,7 @@ from ttjax.experiments.folder import (
     write_atomic,
     write_manifest,
 )
+from ttjax.experiments.progress import sweep_bar
 from ttjax.experiments.schema import SweepConfig
 from ttjax.experiments.summary import summarize
 
@@ -97,25 +98,7 @@ def parallel_groups() -> int:
 
 def _progress(cfg: SweepConfig, total: int, finished: int, work) -> None:
     """Run ``work(advance, say)`` under a progress bar over trials with an ETA."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    columns = (
-        TextColumn(f"sweep {cfg.name}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("trials"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns) as bar:
+    with sweep_bar(f"sweep {cfg.name}", "trials") as bar:
         task = bar.add_task("trials", total=total, completed=finished)
         work(lambda n: bar.advance(task, n), bar.console.print)
 
