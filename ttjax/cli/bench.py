@@ -9,6 +9,7 @@ import typer
 from ttjax.cli import at_least, bench_app, choices, configure_jax, counts, fail, numbers
 
 _OUT = typer.Option(Path("bench-results"), "--out", help="Folder for the JSON result.")
+_ESTIMATOR = typer.Option("true", help="Estimator of the closed loop: true | ekf.")
 
 
 @bench_app.command("ball")
@@ -51,7 +52,7 @@ def bench_sim(
     steps: int = typer.Option(0, help="Control ticks (2 ms) timed per batch (0: whole trials)."),
     player: str = typer.Option("plane", help="Player of the closed loop (see ttjax.sim.players)."),
     kinematic: bool = typer.Option(False, "--kinematic/--mjx", help="Perfect tracking instead of MJX stepping."),
-    estimator: str = typer.Option("true", help="Estimator of the closed loop: true | ekf."),
+    estimator: str = _ESTIMATOR,
     replan_rate: float = typer.Option(25.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
     bare: bool = typer.Option(True, "--bare/--no-bare", help="Also time bare vmap(mjx.step) per batch."),
     x64: bool = typer.Option(False, "--x64/--x32", help="Benchmark in float64 or float32."),
@@ -201,7 +202,7 @@ def bench_sweep(
     batch_per_device: int = typer.Option(256, help="Trials per device (weak scaling: batch = this x devices)."),
     player: str = typer.Option("focused", help="Player of the closed loop ('hold' is the cheapest)."),
     kinematic: bool = typer.Option(True, "--kinematic/--mjx", help="Perfect tracking (a sweep's default) or MJX."),
-    estimator: str = typer.Option("true", help="Estimator of the closed loop: true | ekf."),
+    estimator: str = _ESTIMATOR,
     replan_rate: float = typer.Option(0.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
     x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 (a sweep's default) or float32."),
     repeats: int = typer.Option(2, help="Timed repetitions per device count (median reported)."),

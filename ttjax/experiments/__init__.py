@@ -3,8 +3,9 @@
 One module per concept: ``schema`` (the TOML config, derived from ``ttjax.sim.config.SimConfig`` and
 ``ttjax.params.Params``), ``chunks`` (the chunk plan and its simulator inputs), ``folder`` (the output folder:
 atomic writes, manifest, lock), ``results`` (the Parquet schema and reading results), ``summary`` (rates per
-condition with Wilson intervals), ``plots`` and ``runner`` (chunked, resumable runs). The packaged default
-sweep is ``default_sweep.toml``.
+condition with Wilson intervals), ``plots`` and ``runner`` (chunked, resumable runs), which runs each chunk
+through ``execute`` on the local devices of ``devices`` (``shard_map`` over a "trials" mesh) or as a Ray task
+(``distributed``), under the bar of ``progress``. The packaged default sweep is ``default_sweep.toml``.
 """
 
 from ttjax.experiments.checks import SweepError

@@ -18,6 +18,7 @@ manifest's ``timing`` records each chunk's seconds, devices and host (docs/sweep
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -66,20 +67,21 @@ def run_sweep(
     as tasks of a Ray cluster (``"auto"``, ``"local"`` or an address; ``ttjax.experiments.distributed``), the
     results returned to this process, which writes them.
     """
-    if ray_address is not None:
-        from ttjax.experiments.distributed import require_ray
-
-        require_ray()
-    else:
-        devices = select_devices(devices)
     out = Path(cfg.out if out is None else out)
     check_destination(cfg, out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise SweepError(f"{out}: cannot create the output folder ({e.strerror})") from None
-    with folder_lock(out):
-        _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache, devices, ray_address)
+    with contextlib.ExitStack() as stack:
+        if ray_address is not None:  # connect first: a cluster that is not there leaves no folder behind
+            from ttjax.experiments.distributed import connected
+
+            stack.enter_context(connected(ray_address))
+        else:
+            devices = select_devices(devices)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SweepError(f"{out}: cannot create the output folder ({e.strerror})") from None
+        with folder_lock(out):
+            _run_locked(cfg, out, progress, stop_after, plots, {} if cache is None else cache, devices, ray_address)
     return out
 
 
