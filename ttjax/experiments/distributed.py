@@ -146,7 +146,7 @@ def _chunk_bar(cfg: SweepConfig, total: int, progress: bool):
 
         def advance(trials: int, run) -> None:
             counts["trials"] += trials
-            bar.update(task, advance=1, trials=counts["trials"], last=f"{run.seconds:.1f} s on {run.host}/{run.device}")
+            bar.update(task, advance=1, trials=counts["trials"], last=f"{run.seconds:.1f} s, {run.device}@{run.host}")
 
         yield advance
 
