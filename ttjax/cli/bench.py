@@ -9,6 +9,7 @@ import typer
 from ttjax.cli import at_least, bench_app, choices, configure_jax, counts, fail, numbers
 
 _OUT = typer.Option(Path("bench-results"), "--out", help="Folder for the JSON result.")
+_ESTIMATOR = typer.Option("true", help="Estimator of the closed loop: true | ekf.")
 
 
 @bench_app.command("ball")
@@ -33,6 +34,17 @@ def bench_ball(
     ball.run(out=out, batches=sizes, horizon=horizon, dt=dt, repeats=repeats)
 
 
+def _check_loop(player: str, estimator: str, replan_rate: float, repeats: int) -> None:
+    """``fail`` naming the option unless the closed loop's options are valid (bench sim, bench sweep)."""
+    choices(estimator, "--estimator", ("true", "ekf"))
+    at_least(replan_rate, "--replan-rate", 0.0)
+    at_least(repeats, "--repeats", 1)
+    from ttjax.sim.players import is_player, player_names
+
+    if not is_player(player):
+        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+
+
 @bench_app.command("sim")
 def bench_sim(
     out: Path = _OUT,
@@ -40,7 +52,7 @@ def bench_sim(
     steps: int = typer.Option(0, help="Control ticks (2 ms) timed per batch (0: whole trials)."),
     player: str = typer.Option("plane", help="Player of the closed loop (see ttjax.sim.players)."),
     kinematic: bool = typer.Option(False, "--kinematic/--mjx", help="Perfect tracking instead of MJX stepping."),
-    estimator: str = typer.Option("true", help="Estimator of the closed loop: true | ekf."),
+    estimator: str = _ESTIMATOR,
     replan_rate: float = typer.Option(25.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
     bare: bool = typer.Option(True, "--bare/--no-bare", help="Also time bare vmap(mjx.step) per batch."),
     x64: bool = typer.Option(False, "--x64/--x32", help="Benchmark in float64 or float32."),
@@ -49,13 +61,7 @@ def bench_sim(
     """Closed-loop trials per minute and env-steps per second per batch size, with bare vmap(mjx.step)."""
     sizes = counts(batches, "--batches")
     at_least(steps, "--steps", 0)
-    choices(estimator, "--estimator", ("true", "ekf"))
-    at_least(replan_rate, "--replan-rate", 0.0)
-    at_least(repeats, "--repeats", 1)
-    from ttjax.sim.players import is_player, player_names
-
-    if not is_player(player):
-        fail(f"--player: unknown {player!r} (expected {', '.join(player_names())} or vhp@Y)")
+    _check_loop(player, estimator, replan_rate, repeats)
     configure_jax(x64, cache=False)
     from ttjax.bench import sim
 
@@ -187,3 +193,40 @@ def bench_calibrate(
     from ttjax.bench import calibrate
 
     calibrate.run(out=out, n_trials=trials, noise=noise, outliers=outliers, seed=seed)
+
+
+@bench_app.command("sweep")
+def bench_sweep(
+    out: Path = _OUT,
+    devices: str = typer.Option("", help="Comma-separated device counts (default: 1, 2, 4, … up to all local)."),
+    batch_per_device: int = typer.Option(256, help="Trials per device (weak scaling: batch = this x devices)."),
+    player: str = typer.Option("focused", help="Player of the closed loop ('hold' is the cheapest)."),
+    kinematic: bool = typer.Option(True, "--kinematic/--mjx", help="Perfect tracking (a sweep's default) or MJX."),
+    estimator: str = _ESTIMATOR,
+    replan_rate: float = typer.Option(0.0, help="Re-planning rate of every trial, Hz (0: plan once)."),
+    x64: bool = typer.Option(True, "--x64/--x32", help="Benchmark in float64 (a sweep's default) or float32."),
+    repeats: int = typer.Option(2, help="Timed repetitions per device count (median reported)."),
+) -> None:
+    """Closed-loop trials per minute against the number of devices a sweep's chunk is split over, with the
+    scaling efficiency (ttjax.bench.sweep)."""
+    at_least(batch_per_device, "--batch-per-device", 1)
+    _check_loop(player, estimator, replan_rate, repeats)
+    configure_jax(x64, cache=False)
+    import jax
+
+    n_local = len(jax.local_devices())
+    sizes = counts(devices, "--devices") if devices else None
+    if sizes is not None and max(sizes) > n_local:
+        fail(f"--devices: {max(sizes)} asked, this host has {n_local} {jax.default_backend()} device(s)")
+    from ttjax.bench import sweep
+
+    sweep.run(
+        out=out,
+        counts=sizes,
+        batch_per_device=batch_per_device,
+        player=player,
+        kinematic=kinematic,
+        estimator=estimator,
+        replan_rate=replan_rate,
+        repeats=repeats,
+    )
