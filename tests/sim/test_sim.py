@@ -301,3 +301,71 @@ def test_closed_loop_outcomes_agree_with_plan_and_verify(loop_vs_planner):
 @pytest.mark.parametrize("player", AGREE_PLAYERS)
 def test_closed_loop_outcomes_agree_with_plan_and_verify_300(player):
     _assert_loop_agrees_with_planner(*_loop_against_planner(player, 300))
+
+
+# The one-shot protocol (SimConfig.one_shot) ------------------------------------------------------------
+
+LATE_Y = -3.0
+"""y (m) the ball must have passed before the "late hold" player gives a usable plan."""
+
+
+def _late_hold_plan(request, params, config, init=None):
+    """The "hold" player, INFEASIBLE while the ball is still before y = ``LATE_Y``: its first plan fails."""
+    plan = hold.plan_one(request, params, config)
+    early = request.ball_pos[1] < LATE_Y
+    return plan._replace(status=jnp.where(early, PlanStatus.INFEASIBLE, plan.status).astype(plan.status.dtype))
+
+
+LATE_HOLD = Player("late-hold", _late_hold_plan)
+
+
+@pytest.fixture(scope="module")
+def late_hold_start():
+    """Two trials at launch for the "late hold" player (the state does not depend on ``one_shot``), with 12
+    observations in: the next planning tick asks the player, which sees the ball before LATE_Y."""
+    from ttjax.sim import loop as loopmod
+
+    cfg = sim.SimConfig(player=LATE_HOLD)
+    env = sim.make_env(cfg)
+    conds = sim.batch_conditions([sim.make_conditions(gun="centre", gun_pos_std=0.0, gun_vel_std=0.0)] * 2)
+    state = jax.jit(jax.vmap(lambda k, c: loopmod.reset(k, c, cfg, env)))(sim.trial_keys(0, 2), conds)
+    assert np.all(np.asarray(state.world.flight.pos[:, 1]) < LATE_Y)
+    agent = state.agent._replace(estimate=state.agent.estimate._replace(n_obs=jnp.full((2,), cfg.n_obs_start)))
+    return agent, state.world, conds
+
+
+def _plan_steps(start, one_shot: str, n_steps: int) -> np.ndarray:
+    """Player calls per trial after ``n_steps`` planning ticks of ``agent.plan_step`` from ``start``."""
+    from ttjax.sim import agent as agentmod
+
+    agent, world, conds = start
+    cfg = sim.SimConfig(player=LATE_HOLD, one_shot=one_shot)
+    period = int(cfg.plan_period(jnp.asarray(0.0)))
+    step = jax.jit(lambda a, w: agentmod.plan_step(a, w, conds, cfg))
+    for k in range(n_steps):
+        agent = step(agent, world._replace(tick=jnp.full((2,), k * period)))
+    assert not np.any(np.asarray(agent.planning.has_plan))  # every plan so far was unusable
+    return np.asarray(agent.planning.n_calls)
+
+
+def test_plan_once_never_asks_again_after_an_unusable_first_plan(late_hold_start):
+    """With one_shot = "once" ([K18] Table 2) a ball whose first plan fails is never planned again (so it is
+    missed); with "until_plan" the player is asked at every check tick until a plan passes."""
+    np.testing.assert_array_equal(_plan_steps(late_hold_start, "once", 3), 1)
+    np.testing.assert_array_equal(_plan_steps(late_hold_start, "until_plan", 3), 3)
+
+
+@pytest.mark.slow
+def test_plan_once_misses_a_ball_whose_first_plan_fails():
+    """The whole loop: planning once, the "late hold" player's unusable first plan leaves the ball unplanned."""
+    cfg = sim.SimConfig(player=LATE_HOLD, duration=0.5, one_shot="once")
+    conds = sim.batch_conditions([sim.make_conditions(gun="centre", gun_pos_std=0.0, gun_vel_std=0.0)] * 2)
+    res, _ = sim.make_simulator(cfg)(sim.trial_keys(0, 2), conds)
+    np.testing.assert_array_equal(np.asarray(res.n_plan_calls), 1)
+    assert np.all(np.isnan(np.asarray(res.first_plan_time)))
+    assert np.all(np.asarray(res.outcome) != Outcome.RETURNED)
+
+
+def test_one_shot_is_validated():
+    with pytest.raises(ValueError, match=r"^one_shot: expected one of 'once', 'until_plan', got 'twice'$"):
+        sim.SimConfig(one_shot="twice").validate()

@@ -13,7 +13,8 @@ reached its hitting time, the player plans from the arm's *desired* state now an
 (already propagated to now, which subtracts the elapsed time); the plan's time origin is that tick. An
 update replaces the current trajectory only if it is usable (``Plan.ok``: constraints and limits met, as
 ``ttjax.plan`` reports it), it hits later than ``min_hit_time`` and the ball is in front of the racket
-([K18] §6 acceptance checks); a player that plans once is asked again only after an unusable plan. Accepted
+([K18] §6 acceptance checks); a player that plans once is asked again only after an unusable plan, and
+with ``SimConfig.one_shot = "once"`` (the papers' one-shot protocol) never. Accepted
 updates after the first are counted. A re-plan is warm-started from the current plan (its T shifted by the
 time since it was made, its face and solver multipliers kept), as [K18]'s online corrections are, for
 players that take one (``Player.warm_start``). Trials that do not want a plan at a
@@ -346,7 +347,10 @@ def plan_step(agent: AgentState, world: WorldState, conds: Conditions, cfg: SimC
     in_front = (est.pos[..., 1] < world.racket.pos[..., 1] - conds.sim.ball.ball_radius) & (est.vel[..., 1] > 0)
     before_hit = t < planning.start + planning.plan.T - cfg.min_hit_time
     replans = conds.replan_rate > 0
-    may = jnp.where(planning.has_plan, replans & before_hit, True)
+    # Before the first accepted plan: a trial that corrects asks at its rate; one that plans once asks
+    # until a plan is accepted ("until_plan") or only its first time ("once", SimConfig.one_shot).
+    ask_first = replans | (planning.n_calls == 0) if cfg.one_shot == "once" else True
+    may = jnp.where(planning.has_plan, replans & before_hit, ask_first)
     due = world.tick % cfg.plan_period(conds.replan_rate) == 0
     started = est.ekf.ready if cfg.estimator == "ekf" else est.n_obs >= cfg.n_obs_start
     want = due & started & in_front & ~world.hit & may & world.flight.active

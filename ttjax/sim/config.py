@@ -32,6 +32,7 @@ __all__ = [
     "make_conditions",
     "MAX_DURATION",
     "MAX_TICKS",
+    "ONE_SHOT",
 ]
 
 MAX_DURATION = 60.0
@@ -42,6 +43,9 @@ MAX_TICKS = 100_000
 """Most control ticks per trial (duration / dt): a finer tick only costs run time, linear in the ticks."""
 
 Estimator = Literal["true", "ekf"]
+
+ONE_SHOT = ("once", "until_plan")
+"""The values of ``SimConfig.one_shot``: how a trial that plans once (``replan_rate`` 0) asks its player."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +74,14 @@ class SimConfig:
       duration: simulated time per trial, s (must cover the incoming flight and the return's landing).
       camera_rate: observations per second (60 Hz vision).
       n_obs_start: observations before the first plan (N = 12, [K18] §6).
-      check_rate: while no plan is accepted, how often (Hz) a player that plans once is asked.
+      one_shot: how a trial that plans once (``replan_rate`` 0) asks its player (``ONE_SHOT``): "once" —
+        one call, at the first planning tick after ``n_obs_start`` observations with the ball in front
+        of the racket; the ball is missed if that plan is unusable ([K18] Table 2, Fig. 9's one-shot
+        players); "until_plan" — again every 1/``check_rate`` s until a plan is accepted (with the true
+        state every planner then looks perfect). Trials with ``replan_rate`` > 0 (online corrections)
+        are asked at their rate either way.
+      check_rate: with ``one_shot = "until_plan"``, while no plan is accepted, how often (Hz) a player that
+        plans once is asked.
       min_hit_time: an update is rejected if it would hit sooner than this, s.
       kp, kd: PD gains of the tracking controller, 1/s² and 1/s (natural frequency √kp).
       planner: the ``ttjax.planning.planner.PlannerConfig`` the loop hands its planner players (static,
@@ -85,6 +96,7 @@ class SimConfig:
     duration: float = 2.2
     camera_rate: float = 60.0
     n_obs_start: int = 12
+    one_shot: str = "until_plan"
     check_rate: float = 50.0
     min_hit_time: float = 0.02
     kp: float = 900.0
@@ -119,6 +131,8 @@ class SimConfig:
         """Raise ValueError naming the field of an impossible value."""
         if self.estimator not in ("true", "ekf"):
             raise ValueError(f"estimator: expected 'true' or 'ekf', got {self.estimator!r}")
+        if self.one_shot not in ONE_SHOT:
+            raise ValueError(f"one_shot: expected one of {', '.join(map(repr, ONE_SHOT))}, got {self.one_shot!r}")
         if self.ekf_obs_noise is not None and not self.ekf_obs_noise > 0:
             raise ValueError(f"ekf_obs_noise: must be positive (or unset), got {self.ekf_obs_noise}")
         if not self.ekf_process_noise >= 0:
