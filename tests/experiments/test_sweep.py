@@ -32,6 +32,8 @@ TINY = {
     "sweep": {"name": "tiny", "trials": 3, "chunk": 2},
     "sim": {"duration": 0.3},
     "axes": {"player": ["hold"], "gun": ["left", "right"], "obs_noise": [0.0, 0.02]},
+    # not part of the fingerprint: TINY_TOML resumes the same folder
+    "published": {"source": "a paper", "figures": [{"where": {"obs_noise": 0.0}, "hit": 2, "returned": 1, "of": 4}]},
 }
 TINY_TOML = """[sweep]
 name = "tiny"
@@ -527,3 +529,21 @@ def test_summary_matches_the_results(tiny):
             if not offsets
             else r["mean_hit_offset"] == pytest.approx(sum(offsets) / len(offsets), rel=1e-12)
         )
+
+
+def test_published_figures_stand_beside_the_results(tiny):
+    """A config's [published] figures: published.csv / .md / .png beside the pooled results (Wilson 95 %)."""
+    import csv
+
+    rows = list(csv.DictReader((tiny["out"] / "published.csv").open()))
+    t = [x for x in read_results(tiny["out"]).to_pylist() if x["obs_noise"] == 0.0]
+    hit = sum(x["hit"] for x in t)
+    returned = sum(x["outcome_name"] == "returned" for x in t)
+    assert [(r["metric"], int(r["ttjax"]), int(r["ttjax_n"])) for r in rows] == [
+        ("returned", returned, len(t)),
+        ("hit", hit, len(t)),
+    ]
+    assert (float(rows[1]["published_lo"]), float(rows[1]["published_hi"])) == pytest.approx(wilson(2, 4), rel=1e-12)
+    text = (tiny["out"] / "published.md").read_text()
+    assert f"| a paper | obs_noise=0.0 | hit | {hit} / {len(t)} = " in text and "| 2 / 4 = 50.0 % [15.0, 85.0] |" in text
+    assert (tiny["out"] / "published.png").stat().st_size > 0

@@ -63,6 +63,11 @@ def sweep(
             typer.echo(f"ttjax sweep: {e}", err=True)
             raise typer.Exit(2) from None
         print_summary(json.loads((dest / "summary.json").read_text()), f"sweep {cfg.name}", dest, plots)
+        if (dest / "published.md").exists():
+            from rich.console import Console
+            from rich.markdown import Markdown
+
+            Console().print(Markdown((dest / "published.md").read_text()))
 
 
 MAX_TABLE_ROWS = 40

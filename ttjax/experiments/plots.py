@@ -11,7 +11,15 @@ import pyarrow.compute as pc
 
 from ttjax.experiments.folder import write_atomic
 
-__all__ = ["MAX_LANDING_PANELS", "return_rate_figure", "landing_figure", "plan_calls_figure", "write_plots"]
+__all__ = [
+    "MAX_LANDING_PANELS",
+    "return_rate_figure",
+    "landing_figure",
+    "plan_calls_figure",
+    "published_figure",
+    "save_figure",
+    "write_plots",
+]
 
 MAX_LANDING_PANELS = 36
 """Most conditions drawn in ``landing_points.png`` (one panel each)."""
@@ -26,7 +34,8 @@ def _figure(**kw):
     return fig
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
+    """Write a figure as a PNG (120 dpi), atomically."""
     write_atomic(path, lambda p: fig.savefig(p, dpi=120, format="png"))
 
 
@@ -110,8 +119,33 @@ def plan_calls_figure(t: pa.Table):
     return fig
 
 
+def published_figure(rows: list[dict], title: str):
+    """ttjax's rates beside the published ones (``ttjax.experiments.published.compare``'s rows with a
+    count), each with its Wilson 95 % interval; a hollow marker where the paper gives no number."""
+    rows = [r for r in rows if r["metric"] != "mean_hit_offset"]
+    fig = _figure(figsize=(max(5, 0.9 * len(rows) + 2), 4))
+    ax = fig.subplots()
+    labelled = set()
+    for i, r in enumerate(rows):
+        for dx, side, color, name in ((-0.17, "ttjax", "C0", "ttjax"), (0.17, "published", "C3", "published")):
+            v, lo, hi = r[f"{side}_value"], r[f"{side}_lo"], r[f"{side}_hi"]
+            if v != v:
+                continue
+            label = None if name in labelled else name
+            labelled.add(name)
+            ax.bar(i + dx, v, 0.34, color=color, alpha=0.5 if side == "published" and r["approx"] else 1.0, label=label)
+            ax.errorbar(i + dx, v, yerr=[[v - lo], [hi - v]], color="k", capsize=3)
+    ax.set_xticks(range(len(rows)), [f"{r['where']}\n{r['metric']}" for r in rows], rotation=25, ha="right", fontsize=7)
+    ax.set_ylabel("rate of all balls")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def write_plots(out: Path, t: pa.Table, summary: pa.Table, pooled: dict) -> None:
     """Write ``return_rates.png``, ``landing_points.png`` and ``plan_calls.png`` into ``out`` (atomically)."""
-    _save(return_rate_figure(summary, pooled), out / "return_rates.png")
-    _save(landing_figure(t), out / "landing_points.png")
-    _save(plan_calls_figure(t), out / "plan_calls.png")
+    save_figure(return_rate_figure(summary, pooled), out / "return_rates.png")
+    save_figure(landing_figure(t), out / "landing_points.png")
+    save_figure(plan_calls_figure(t), out / "plan_calls.png")

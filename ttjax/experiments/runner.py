@@ -32,7 +32,7 @@ from ttjax.experiments.folder import (
 )
 from ttjax.experiments.results import results_table
 from ttjax.experiments.schema import SweepConfig
-from ttjax.experiments.summary import summarize
+from ttjax.experiments.summary import summarize, write_comparison
 
 __all__ = ["MAX_CACHED_SIMULATORS", "run_sweep", "parallel_groups"]
 
@@ -193,3 +193,4 @@ def _run_locked(cfg: SweepConfig, out: Path, progress: bool, stop_after: int | N
         work(lambda n: None, lambda msg: None)
     if len(done) == len(chunks):
         summarize(out, plots=plots)
+        write_comparison(out, cfg.published, cfg.name, plots=plots)

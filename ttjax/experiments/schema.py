@@ -38,6 +38,7 @@ from ttjax.experiments.checks import (
     player_name,
     vector,
 )
+from ttjax.experiments.published import Published, parse_published
 from ttjax.sim import config as simconfig
 from ttjax.sim.config import SimConfig
 
@@ -216,6 +217,8 @@ class SweepConfig:
     params_model: dict
     conditions: tuple[dict, ...]
     fingerprint: str
+    published: Published = Published("", ())
+    """The config's ``[published]`` table (no figures if absent)."""
 
 
 def _check_table(section: str, data: Any, known) -> dict:
@@ -292,7 +295,7 @@ def parse_sweep(data: dict) -> SweepConfig:
     """Validate a sweep config mapping (the parsed TOML); raise ``SweepError`` naming the bad key."""
     from ttjax.params import ParamsError, params_from_dict
 
-    _check_table("config", data, ("sweep", "sim", "params", "axes"))
+    _check_table("config", data, ("sweep", "sim", "params", "axes", "published"))
     sw = _sweep_settings(data)
     simd = _check_table("sim", data.get("sim", {}), tuple(SIM_KEYS))
     for k, v in simd.items():
@@ -330,7 +333,10 @@ def parse_sweep(data: dict) -> SweepConfig:
             f"sweep.trials: {len(conditions)} conditions x {trials} trials = {len(conditions) * trials} trials,"
             f" at most {MAX_TRIALS} per sweep"
         )
-    text = json.dumps({"data": data, "layout": CHUNK_LAYOUT}, sort_keys=True, default=str)
+    published = parse_published(data.get("published", {}), tuple(conditions), AXES)
+    # The published figures do not change the trials: a folder is resumed (and re-summarised) across edits.
+    run = {k: v for k, v in data.items() if k != "published"}
+    text = json.dumps({"data": run, "layout": CHUNK_LAYOUT}, sort_keys=True, default=str)
     return SweepConfig(
         name=sw["name"],
         mode=sw["mode"],
@@ -343,6 +349,7 @@ def parse_sweep(data: dict) -> SweepConfig:
         params_model=dict(pr.get("model", {})),
         conditions=tuple(conditions),
         fingerprint=hashlib.sha256(text.encode()).hexdigest()[:16],
+        published=published,
     )
 
 

@@ -11,10 +11,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ttjax.experiments.folder import write_atomic
-from ttjax.experiments.plots import write_plots
+from ttjax.experiments.intervals import wilson
+from ttjax.experiments.plots import published_figure, save_figure, write_plots
+from ttjax.experiments.published import COMPARISON_COLUMNS, Published, compare, comparison_markdown
 from ttjax.experiments.results import read_results
 
-__all__ = ["SUMMARY_COLUMNS", "wilson", "condition_summary", "pooled_rates", "summarize"]
+__all__ = ["SUMMARY_COLUMNS", "wilson", "condition_summary", "pooled_rates", "summarize", "write_comparison"]
 
 SUMMARY_COLUMNS = (
     "condition",
@@ -38,18 +40,6 @@ SUMMARY_COLUMNS = (
     "torque_violations",
 )
 """The columns of ``summary.csv`` (and the keys of each ``summary.json`` row), in order."""
-
-
-def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n (``scipy.stats.binomtest``'s); (NaN, NaN) for
-    n = 0, where there is no proportion. The interval always holds k/n."""
-    from scipy.stats import binomtest
-
-    if n == 0:
-        return (math.nan, math.nan)
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    p = k / n
-    return (min(p, max(0.0, float(ci.low))), max(p, min(1.0, float(ci.high))))
 
 
 def _count(mask: pa.ChunkedArray) -> pa.ChunkedArray:
@@ -128,23 +118,40 @@ def pooled_rates(summary: pa.Table) -> dict[tuple[str, str], tuple[float, float,
     return out
 
 
-def summarize(out: str | Path, plots: bool = True) -> list[dict]:
-    """Write ``summary.csv`` / ``summary.json`` (and PNG plots) for a sweep folder; return the rows."""
+def _write_csv(path: Path, rows: list[dict], columns) -> None:
     import csv
 
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(columns))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def summarize(out: str | Path, plots: bool = True) -> list[dict]:
+    """Write ``summary.csv`` / ``summary.json`` (and PNG plots) for a sweep folder; return the rows."""
     out = Path(out)
     t = read_results(out)
     summary = condition_summary(t)
     rows = summary.to_pylist()
 
-    def write_csv(path: Path) -> None:
-        with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(SUMMARY_COLUMNS))
-            w.writeheader()
-            w.writerows(rows)
-
-    write_atomic(out / "summary.csv", write_csv)
+    write_atomic(out / "summary.csv", lambda p: _write_csv(p, rows, SUMMARY_COLUMNS))
     write_atomic(out / "summary.json", lambda p: p.write_text(json.dumps(rows, indent=1) + "\n"))
     if plots:
         write_plots(out, t, summary, pooled_rates(summary))
+    return rows
+
+
+def write_comparison(out: str | Path, published: Published, title: str, plots: bool = True) -> list[dict]:
+    """Write ``published.csv``, ``published.md`` (and ``published.png``) for a sweep folder: its results beside
+    the config's published figures (``ttjax.experiments.published.compare``); return the rows. Nothing is
+    written for a config without published figures."""
+    if not published.figures:
+        return []
+    out = Path(out)
+    rows = compare(read_results(out), published)
+
+    write_atomic(out / "published.csv", lambda p: _write_csv(p, rows, COMPARISON_COLUMNS))
+    write_atomic(out / "published.md", lambda p: p.write_text(comparison_markdown(rows, title)))
+    if plots:
+        save_figure(published_figure(rows, title), out / "published.png")
     return rows
