@@ -52,9 +52,9 @@ def _results():
     """Eight hand-made trials: VHP and FP, planning once and correcting; offsets in m."""
     players = ["vhp@-0.6"] * 4 + ["focused"] * 4
     rates = [0.0, 0.0, 25.0, 25.0] * 2
-    outcome = [Outcome.RETURNED, Outcome.MISSED, Outcome.RETURNED, Outcome.OUT] + [Outcome.RETURNED] * 3 + [
-        Outcome.INVALID
-    ]
+    outcome = (
+        [Outcome.RETURNED, Outcome.MISSED, Outcome.RETURNED, Outcome.OUT] + [Outcome.RETURNED] * 3 + [Outcome.INVALID]
+    )
     hit = [o in (Outcome.RETURNED, Outcome.OUT) for o in outcome]
     offset = [0.002, math.nan, 0.004, 0.003, 4.8e-6, 5.6e-6, 5.0e-6, math.nan]
     return pa.table(

@@ -545,5 +545,7 @@ def test_published_figures_stand_beside_the_results(tiny):
     ]
     assert (float(rows[1]["published_lo"]), float(rows[1]["published_hi"])) == pytest.approx(wilson(2, 4), rel=1e-12)
     text = (tiny["out"] / "published.md").read_text()
-    assert f"| a paper | obs_noise=0.0 | hit | {hit} / {len(t)} = " in text and "| 2 / 4 = 50.0 % [15.0, 85.0] |" in text
+    assert (
+        f"| a paper | obs_noise=0.0 | hit | {hit} / {len(t)} = " in text and "| 2 / 4 = 50.0 % [15.0, 85.0] |" in text
+    )
     assert (tiny["out"] / "published.png").stat().st_size > 0

@@ -1,6 +1,7 @@
 """Kinematic verification of a plan: execute it, find the racket–ball contact, fly the return, classify.
 
-The planned joint trajectory is executed perfectly (``plan.evaluate``; the racket from ``ttjax.physics.kinematics``
+The planned joint trajectory is executed perfectly (``plan.evaluate``, or with ``movement="four_stage"`` [M11]'s
+four quintic stages through the plan's hitting state, ``ttjax.planning.players.vhp_stages``; the racket from ``ttjax.physics.kinematics``
 every 2 ms) against the incoming ball with exactly the simulator's ball and contact physics
 (``ttjax.physics.contact``: RK4 of the flight (9) with the in-step table, net and floor events (10–13), the racket
 contact (14–16) where the ball's signed distance to the moving face crosses r_B inside a tick and the contact
@@ -21,6 +22,7 @@ from ttjax.params import Params
 from ttjax.physics import contact
 from ttjax.physics.contact import Outcome, outcome_name
 from ttjax.planning.limits import within_limits
+from ttjax.planning.players.vhp_stages import MOVEMENTS, evaluate_movement
 from ttjax.planning.types import Plan
 
 __all__ = ["Outcome", "Verification", "verify_plan", "outcome_name"]
@@ -48,10 +50,12 @@ class Verification(NamedTuple):
     limits_ok: jax.Array
 
 
-def _verify_one(plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float, horizon: float) -> Verification:
+def _verify_one(
+    plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float, horizon: float, movement: str
+) -> Verification:
     n = int(round(horizon / dt))
     t = jnp.arange(n + 1, dtype=plan.T.dtype) * dt
-    q, qd, qdd = plan.evaluate(t)
+    q, qd, qdd = evaluate_movement(plan, t, movement)
     ex = contact.execute(ball_pos, ball_vel, spin, contact.racket_of(q, qd, params.wam), params, dt)
     valid = contact.incoming_valid(ball_pos, ball_vel, spin, params, horizon)
     hit, impact, landing, net = ex.hit, ex.impact, ex.flight.table, ex.flight.net
@@ -71,9 +75,10 @@ def _verify_one(plan: Plan, ball_pos, ball_vel, spin, params: Params, dt: float,
     )
 
 
-@partial(jax.jit, static_argnames=("dt", "horizon"))
-def _verify_flat(plan: Plan, ball_pos, ball_vel, spin, params: Params, *, dt: float, horizon: float) -> Verification:
-    return jax.vmap(lambda p, x, v, w: _verify_one(p, x, v, w, params, dt, horizon))(plan, ball_pos, ball_vel, spin)
+@partial(jax.jit, static_argnames=("dt", "horizon", "movement"))
+def _verify_flat(plan: Plan, ball_pos, ball_vel, spin, params: Params, *, dt, horizon, movement) -> Verification:
+    one = lambda p, x, v, w: _verify_one(p, x, v, w, params, dt, horizon, movement)
+    return jax.vmap(one)(plan, ball_pos, ball_vel, spin)
 
 
 def verify_plan(
@@ -85,6 +90,7 @@ def verify_plan(
     *,
     dt: float = 0.002,
     horizon: float = 2.0,
+    movement: str = "plan",
 ) -> Verification:
     """Execute ``plan`` kinematically against the ball and classify the outcome (batched over plan's shape).
 
@@ -92,8 +98,12 @@ def verify_plan(
     must cover the strike and the return (T + T_rest); 2.0 s does for the default planner. Every plan is
     executed whatever its status: a ball counts as NOT_VALID only if it may not be struck
     (``ttjax.physics.contact.incoming_valid``: no legal bounce on the robot's court ahead, nor already past one), so
-    an unreachable ball is MISSED.
+    an unreachable ball is MISSED. ``movement``: "plan" executes ``Plan.evaluate``; "four_stage" the four
+    quintic stages of [M11] §III-A through the plan's hitting state (``vhp_stages.evaluate_movement``), whose
+    joint limits ``limits_ok`` then reports.
     """
+    if movement not in MOVEMENTS:
+        raise ValueError(f"movement: expected one of {', '.join(map(repr, MOVEMENTS))}, got {movement!r}")
     params = Params() if params is None else params
     batch = tuple(plan.T.shape)
     n = 1
@@ -104,5 +114,7 @@ def verify_plan(
     flat_plan = jax.tree.map(
         lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(batch) :]), plan._replace(multipliers=None)
     )
-    out = _verify_flat(flat_plan, flat3(ball_pos), flat3(ball_vel), flat3(spin), params, dt=dt, horizon=horizon)
+    out = _verify_flat(
+        flat_plan, flat3(ball_pos), flat3(ball_vel), flat3(spin), params, dt=dt, horizon=horizon, movement=movement
+    )
     return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)

@@ -38,7 +38,7 @@ from ttjax.estimation.ekf import FilterState
 from ttjax.physics import ball as ballmod
 from ttjax.physics.events import empty_flight, flight_tick
 from ttjax.physics.transition import transition
-from ttjax.planning.players import hold
+from ttjax.planning.players import hold, vhp_stages
 from ttjax.planning.types import Plan, PlanStatus, StrikeRequest
 from ttjax.sim import gun as gunmod
 from ttjax.sim.config import Conditions, SimConfig
@@ -117,7 +117,8 @@ class Estimate(NamedTuple):
 class Planning(NamedTuple):
     """The player's side of one trial: the current ``plan`` and its time origin ``start`` (absolute, s),
     whether one was accepted, accepted re-plans, player calls, solver iterations summed over them, the time
-    of the first accepted plan and the estimator's ball position error then, m."""
+    of the first accepted plan and the estimator's ball position error then, m, and the status of the last
+    plan the player gave (``PlanStatus``; INVALID_BALL before the first call)."""
 
     plan: Plan
     start: jax.Array
@@ -127,6 +128,7 @@ class Planning(NamedTuple):
     iterations: jax.Array
     first_time: jax.Array
     est_error: jax.Array
+    last_status: jax.Array
 
 
 class AgentState(NamedTuple):
@@ -165,7 +167,7 @@ def reset(key: jax.Array, world: WorldState, cond: Conditions, cfg: SimConfig) -
     return AgentState(
         camera=Camera(key, no, i0, pos, vel),
         estimate=Estimate(pos, vel, i0, i0, i0, Filter(filt, no, buf_t, buf_pos, i0)),
-        planning=Planning(plan, z, no, i0, i0, i0, nan, nan),
+        planning=Planning(plan, z, no, i0, i0, i0, nan, nan, jnp.asarray(PlanStatus.INVALID_BALL, plan.status.dtype)),
     )
 
 
@@ -315,9 +317,10 @@ def warm_start(planning: Planning, t: jax.Array) -> Plan:
     return plan._replace(T=plan.T - (t - planning.start), status=status)
 
 
-def desired(planning: Planning, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Desired joint position, velocity, acceleration at absolute time t: the current plan, or rest."""
-    q, qd, qdd = planning.plan.evaluate(t - planning.start)
+def desired(planning: Planning, t: jax.Array, movement: str = "plan") -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Desired joint position, velocity, acceleration at absolute time t: the current plan executed as
+    ``movement`` (``SimConfig.movement``), or rest."""
+    q, qd, qdd = vhp_stages.evaluate_movement(planning.plan, t - planning.start, movement)
     keep = planning.has_plan
     return (
         jnp.where(keep, q, planning.plan.q0),
@@ -326,11 +329,12 @@ def desired(planning: Planning, t: jax.Array) -> tuple[jax.Array, jax.Array, jax
     )
 
 
-def piece_start(planning: Planning, tick: jax.Array, dt: float) -> jax.Array:
-    """When the desired joint path entered the cubic piece it follows at time ``tick``·dt (absolute time, s):
-    the current plan's start or one of its pieces (``Plan.piece_start``), 0 before the first plan."""
+def piece_start(planning: Planning, tick: jax.Array, dt: float, movement: str = "plan") -> jax.Array:
+    """When the desired joint path entered the piece it follows at time ``tick``·dt (absolute time, s): the
+    current plan's start or one of its pieces (``vhp_stages.movement_start``), 0 before the first plan."""
     t = tick * dt - planning.start
-    return jnp.where(planning.has_plan, planning.start + planning.plan.piece_start(t), 0.0)
+    start = vhp_stages.movement_start(planning.plan, t, movement)
+    return jnp.where(planning.has_plan, planning.start + start, 0.0)
 
 
 def _select(mask, new, old):
@@ -356,7 +360,7 @@ def plan_step(agent: AgentState, world: WorldState, conds: Conditions, cfg: SimC
     want = due & started & in_front & ~world.hit & may & world.flight.active
 
     def run(planning: Planning) -> Planning:
-        q_d, qd_d, _ = jax.vmap(desired)(planning, t)
+        q_d, qd_d, _ = jax.vmap(lambda p, s: desired(p, s, cfg.movement))(planning, t)
         # A trial that does not want a plan gets a non-finite ball: invalid input, no solver iterations.
         ball_pos = jnp.where(want[:, None], est.pos, jnp.nan)
         # q_rest = q_d: the return goes to the desired posture at the planning instant (as ttjax.plan's default
@@ -365,6 +369,13 @@ def plan_step(agent: AgentState, world: WorldState, conds: Conditions, cfg: SimC
         init = jax.vmap(warm_start)(planning, t) if player.warm_start else None
         plan_one = lambda r, p, i: plan_trial(player, r, p, i, config=cfg.planner)
         cand = jax.vmap(plan_one)(request, conds.model, init).with_start()
+        if cfg.movement == "four_stage":
+            # The four quintic stages are not the plan's cubics: their joint limits are checked here.
+            stages_ok = jax.vmap(lambda p, w: vhp_stages.chain_limits_ok(vhp_stages.four_stage(p), w))(
+                cand, conds.model.wam
+            )
+            bad = cand.ok & ~stages_ok
+            cand = cand._replace(status=jnp.where(bad, PlanStatus.INFEASIBLE, cand.status).astype(cand.status.dtype))
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
         # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
         # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.
@@ -379,6 +390,7 @@ def plan_step(agent: AgentState, world: WorldState, conds: Conditions, cfg: SimC
             iterations=planning.iterations + jnp.where(want, cand.iterations, 0),
             first_time=jnp.where(first, t, planning.first_time),
             est_error=jnp.where(first, jnp.linalg.norm(est.pos - world.flight.pos, axis=-1), planning.est_error),
+            last_status=jnp.where(want, cand.status, planning.last_status),
         )
 
     return agent._replace(planning=jax.lax.cond(jnp.any(want), run, lambda p: p, planning))
@@ -406,8 +418,8 @@ def control(world: WorldState, planning: Planning, cond: Conditions, cfg: SimCon
     if cfg.kinematic:
         from ttjax.physics.dynamics import inverse_dynamics
 
-        tau = inverse_dynamics(*desired(planning, t), env.dynamics)
-        q1, qd1, _ = desired(planning, t + cfg.dt)
+        tau = inverse_dynamics(*desired(planning, t, cfg.movement), env.dynamics)
+        q1, qd1, _ = desired(planning, t + cfg.dt, cfg.movement)
         return ArmCommand(tau, q1, qd1)
-    q_d, qd_d, qdd_d = desired(planning, t)
+    q_d, qd_d, qdd_d = desired(planning, t, cfg.movement)
     return ArmCommand(control_torque(env, world.data, q_d, qd_d, qdd_d, cfg.kp, cfg.kd, cond.sim.wam.torque_max))

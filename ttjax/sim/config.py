@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from ttjax.constants import GUN_SIDES, GUN_STD, INIT_POSTURES, gun_mean
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.params import Params
+from ttjax.planning.players.vhp_stages import MOVEMENTS
 from ttjax.planning.types import PlannerConfig, Player
 
 __all__ = [
@@ -80,6 +81,10 @@ class SimConfig:
         players); "until_plan" — again every 1/``check_rate`` s until a plan is accepted (with the true
         state every planner then looks perfect). Trials with ``replan_rate`` > 0 (online corrections)
         are asked at their rate either way.
+      movement: how an accepted plan is executed (``ttjax.planning.players.vhp_stages.MOVEMENTS``): "plan"
+        (``Plan.evaluate``: hold, cubic strike, cubic return) or "four_stage" ([M11] §III-A's four quintic
+        stages (7–9) through the plan's hitting state); with "four_stage" a plan whose stages leave the
+        joint ranges is rejected as INFEASIBLE.
       check_rate: with ``one_shot = "until_plan"``, while no plan is accepted, how often (Hz) a player that
         plans once is asked.
       min_hit_time: an update is rejected if it would hit sooner than this, s.
@@ -97,6 +102,7 @@ class SimConfig:
     camera_rate: float = 60.0
     n_obs_start: int = 12
     one_shot: str = "until_plan"
+    movement: str = "plan"
     check_rate: float = 50.0
     min_hit_time: float = 0.02
     kp: float = 900.0
@@ -133,6 +139,8 @@ class SimConfig:
             raise ValueError(f"estimator: expected 'true' or 'ekf', got {self.estimator!r}")
         if self.one_shot not in ONE_SHOT:
             raise ValueError(f"one_shot: expected one of {', '.join(map(repr, ONE_SHOT))}, got {self.one_shot!r}")
+        if self.movement not in MOVEMENTS:
+            raise ValueError(f"movement: expected one of {', '.join(map(repr, MOVEMENTS))}, got {self.movement!r}")
         if self.ekf_obs_noise is not None and not self.ekf_obs_noise > 0:
             raise ValueError(f"ekf_obs_noise: must be positive (or unset), got {self.ekf_obs_noise}")
         if not self.ekf_process_noise >= 0:

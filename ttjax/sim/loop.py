@@ -69,7 +69,9 @@ class TrialResult(NamedTuple):
     position or speed range. torque_violation: a joint's torque reached its limit (MJX: the controller
     saturated; kinematic: the motion needs more torque than the WAM has). plan_est_error: the estimator's
     ball position error when the first plan was accepted, m. n_plan_calls: planner calls; plan_iterations:
-    solver iterations summed over them (0 for players without a solver).
+    solver iterations summed over them (0 for players without a solver). plan_status: the last accepted
+    plan's ``PlanStatus``, or without one the last unusable plan's (INVALID_BALL if the player was never
+    asked), so a ball the player could not plan says why.
     """
 
     outcome: jax.Array
@@ -152,17 +154,16 @@ def result(state: State, cond: Conditions) -> TrialResult:
         first_plan_time=planning.first_time,
         plan_est_error=planning.est_error,
         plan_T=jnp.where(planning.has_plan, planning.start + planning.plan.T, jnp.nan),
-        plan_status=planning.plan.status,
+        plan_status=jnp.where(planning.has_plan, planning.plan.status, planning.last_status),
         init_pos=world.init_pos,
         init_vel=world.init_vel,
     )
 
 
-def _trace(state: State, dt: float) -> Trace:
+def _trace(state: State, cfg: SimConfig) -> Trace:
     w = state.world
-    return Trace(
-        w.flight.pos, w.flight.vel, w.q, w.qd, w.tau, w.racket.pos, piece_start(state.agent.planning, w.tick, dt)
-    )
+    start = piece_start(state.agent.planning, w.tick, cfg.dt, cfg.movement)
+    return Trace(w.flight.pos, w.flight.vel, w.q, w.qd, w.tau, w.racket.pos, start)
 
 
 def rollout(
@@ -181,7 +182,7 @@ def rollout(
         states, frame = vstep(states, conds)
         est = agentmod.estimator_batch(states.agent.estimate, frame, states.world.tick, conds, cfg)
         states = states._replace(agent=states.agent._replace(estimate=est))
-        return states, (_trace(states, cfg.dt) if record else None)
+        return states, (_trace(states, cfg) if record else None)
 
     states, trace = jax.lax.scan(body, states, None, length=n_ticks)
     # A return still in the air when the trial's time is up is flown on until it lands (ball only).

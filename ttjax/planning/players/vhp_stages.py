@@ -1,7 +1,11 @@
 """[M11] §III-A's four-stage movement of the VHP player as quintics (7–9), through a plan's hitting state.
 
-For comparison with the executed movement (``Plan.evaluate``: hold, cubic strike, cubic return); not
-executed by the closed loop.
+A plan is executed either as it evaluates (``Plan.evaluate``: hold, cubic strike, cubic return; movement
+"plan") or as [M11]'s four quintic stages through its hitting state (movement "four_stage"):
+``evaluate_movement`` is what ``ttjax.planning.verify.verify_plan`` and the closed loop
+(``ttjax.sim.SimConfig.movement``) execute. The four stages are not the plan's cubics, so their joint
+limits are checked on their own (``chain_limits_ok``): a plan whose four-stage movement leaves the joint
+ranges is not executable that way (the loop marks it INFEASIBLE).
 """
 
 from __future__ import annotations
@@ -14,7 +18,17 @@ from ttjax.planning import limits, quintic
 from ttjax.planning.players.vhp import VHPConfig
 from ttjax.planning.types import Plan
 
-__all__ = ["four_stage", "evaluate_four_stage", "chain_limits_ok"]
+__all__ = [
+    "MOVEMENTS",
+    "four_stage",
+    "evaluate_four_stage",
+    "evaluate_movement",
+    "movement_start",
+    "chain_limits_ok",
+]
+
+MOVEMENTS = ("plan", "four_stage")
+"""How a plan is executed: "plan" (``Plan.evaluate``) or "four_stage" ([M11]'s quintic stages, ``four_stage``)."""
 
 
 def four_stage(plan: Plan, vhp: VHPConfig = VHPConfig()) -> quintic.QuinticChain:  # noqa: B008
@@ -52,3 +66,24 @@ def chain_limits_ok(chain: quintic.QuinticChain, wam: WAMParams, samples: int = 
     """Joint limits met at ``samples`` uniform times of an (unbatched) four-stage movement."""
     t = jnp.linspace(chain.times[0], chain.times[-1], samples)
     return jnp.all(limits.within_limits(*quintic.evaluate_chain(chain, t), wam, tol))
+
+
+def evaluate_movement(plan: Plan, t: jax.Array, movement: str = "plan") -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Joint position, velocity and acceleration at times t (s since the plan began) of the movement that
+    executes ``plan``: ``Plan.evaluate`` ("plan") or the four stages of ``four_stage`` ("four_stage"),
+    whose stages end at rest at T + T_rest. Broadcasts like ``Plan.evaluate``."""
+    if movement == "plan":
+        return plan.evaluate(t)
+    if movement != "four_stage":
+        raise ValueError(f"movement: expected one of {', '.join(map(repr, MOVEMENTS))}, got {movement!r}")
+    return evaluate_four_stage(four_stage(plan), t)
+
+
+def movement_start(plan: Plan, t: jax.Array, movement: str = "plan") -> jax.Array:
+    """Start (s since the plan began) of the piece of the movement that time t lies in (``Plan.piece_start``,
+    or the four-stage knot t_k at or before t), where the joint acceleration may jump."""
+    if movement == "plan":
+        return plan.piece_start(t)
+    times = four_stage(plan).times
+    t = jnp.asarray(t)
+    return jnp.max(jnp.where(times <= t, times, 0.0), axis=0)

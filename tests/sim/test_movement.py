@@ -1,0 +1,59 @@
+"""How a plan is executed: its own hold/cubic movement or [M11]'s four quintic stages (SimConfig.movement,
+verify_plan(movement=...)); a four-stage movement over the joint limits says so."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax import sim
+from ttjax.params import Params
+from ttjax.planning.players import hold, vhp_stages
+from ttjax.planning.types import PlanStatus
+from ttjax.planning.verify import verify_plan
+
+Q0 = jnp.asarray(sim.INIT_POSTURES["centre"])
+T = 0.8
+
+
+def _plan(elbow_speed: float, elbow_extra: float = 0.0):
+    """A hand-made plan from rest at the centre posture to a hitting state 0.3 rad further (the elbow
+    ``elbow_extra`` more), the elbow at ``elbow_speed`` rad/s at T."""
+    q_f = (Q0 + 0.3).at[3].add(elbow_extra)
+    qd_f = jnp.zeros(7).at[3].set(elbow_speed)
+    return hold.make_plan(Q0, jnp.zeros(7), q_f, qd_f, jnp.asarray(T), Q0, PlanStatus.CONVERGED)
+
+
+def test_four_stage_movement_passes_the_hitting_state_and_rests():
+    plan = _plan(4.0)
+    q, qd, qdd = vhp_stages.evaluate_movement(plan, jnp.asarray([0.0, T, T + 1.0]), "four_stage")
+    np.testing.assert_allclose(q[1], plan.q_f, atol=1e-12)  # the hitting state at T, as the plan's
+    np.testing.assert_allclose(qd[1], plan.qd_f, atol=1e-12)
+    np.testing.assert_allclose(q[2], plan.q_rest, atol=1e-12)  # at rest at T + T_rest
+    np.testing.assert_allclose(qd[2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(q[0], Q0, atol=1e-12)
+    np.testing.assert_allclose(vhp_stages.movement_start(plan, 0.5 * T, "plan"), plan.piece_start(0.5 * T))
+    with pytest.raises(ValueError, match="^movement: expected one of 'plan', 'four_stage', got 'cubic'$"):
+        vhp_stages.evaluate_movement(plan, 0.0, "cubic")
+
+
+def test_verify_executes_the_four_stages_and_reports_their_limits():
+    """The elbow at 6 rad/s at the hit, 0.9 rad from its resting 1.5 rad: the plan's cubic return brakes it
+    within its 3.1 rad limit (to 2.92 rad), the four stages' quintic finishing stage (zero acceleration at the
+    hit) overshoots it (3.18 rad)."""
+    from ttjax.planning.limits import within_limits
+
+    plan = _plan(6.0, 0.3)
+    wam = Params().wam
+    t = jnp.linspace(0.0, T + 1.0, 901)
+    assert bool(jnp.all(within_limits(*vhp_stages.evaluate_movement(plan, t, "plan"), wam, 1e-6)))
+    q, _, _ = vhp_stages.evaluate_movement(plan, t, "four_stage")
+    assert float(jnp.max(q[:, 3])) > wam.q_max[3] + 0.05
+    ball = jnp.asarray([0.0, -3.0, -0.5]), jnp.asarray([0.0, 4.0, 1.0])
+    assert not bool(verify_plan(plan, *ball, movement="four_stage", horizon=T + 1.0).limits_ok)
+    assert not bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(plan), wam))  # the loop's acceptance check
+    assert bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(_plan(2.0)), wam))
+
+
+def test_movement_is_validated():
+    with pytest.raises(ValueError, match=r"^movement: expected one of 'plan', 'four_stage', got 'quintic'$"):
+        sim.SimConfig(movement="quintic").validate()
