@@ -93,3 +93,14 @@ def test_compare_pools_the_conditions_of_each_figure():
     assert "37 / 50 = 74.0 % [60.4, 84.1]" in text
     # offsets in mm: the Focused Player's 5 µm is not read as metres
     assert "| 0.00513 mm | 18 mm |" in text
+
+
+def test_a_figure_without_trials_says_so():
+    """A folder resumed before all its chunks ran, or a figure whose conditions are not in the results."""
+    import pyarrow.compute as pc
+
+    cfg = _config({"where": {"player": "focused"}, "returned": 151, "of": 200})
+    t = _results()
+    rows = compare(t.filter(pc.equal(t["player"], "vhp@-0.6")), cfg.published)
+    assert rows[0]["ttjax_n"] == 0 and math.isnan(rows[0]["ttjax_value"])
+    assert "| no trials | 151 / 200 = 75.5 % [69.1, 80.9] |" in comparison_markdown(rows, "k18")

@@ -240,6 +240,8 @@ def _cell(r: dict, side: str) -> str:
         return "–" if value is None or value != value else f"{1000 * value:.3g} mm"
     if k is None:
         return "–"
+    if not n:
+        return "no trials"
     lo, hi = r[f"{side}_lo"], r[f"{side}_hi"]
     approx = "≈ " if side == "published" and r["approx"] else ""
     return f"{approx}{k} / {n} = {100 * value:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
