@@ -57,3 +57,17 @@ def test_verify_executes_the_four_stages_and_reports_their_limits():
 def test_movement_is_validated():
     with pytest.raises(ValueError, match=r"^movement: expected one of 'plan', 'four_stage', got 'quintic'$"):
         sim.SimConfig(movement="quintic").validate()
+
+
+def test_backswing_stops_at_the_joint_limit():
+    """The wrist hitting at 1.5 rad while turning back at 3 rad/s (a ball straight at the centre posture):
+    q_f − ½ q̇_f T_hit = 1.62 rad is past its 1.6 rad limit, so the backswing stops at the limit."""
+    wam = Params().wam
+    q_f = Q0.at[5].set(1.5)
+    qd_f = jnp.zeros(7).at[5].set(-3.0)
+    plan = hold.make_plan(Q0, jnp.zeros(7), q_f, qd_f, jnp.asarray(T), Q0, PlanStatus.CONVERGED)
+    chain = vhp_stages.four_stage(plan)
+    np.testing.assert_allclose(chain.stages.a[2, 0, 5], wam.q_max[5], atol=1e-12)  # the hitting stage starts at q_max
+    q, qd, _ = vhp_stages.evaluate_four_stage(chain, T)
+    np.testing.assert_allclose((q[5], qd[5]), (1.5, -3.0), atol=1e-12)  # the hitting state is kept
+    assert bool(vhp_stages.chain_limits_ok(chain, wam))

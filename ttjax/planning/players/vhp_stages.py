@@ -31,13 +31,15 @@ MOVEMENTS = ("plan", "four_stage")
 """How a plan is executed: "plan" (``Plan.evaluate``) or "four_stage" ([M11]'s quintic stages, ``four_stage``)."""
 
 
-def four_stage(plan: Plan, vhp: VHPConfig = VHPConfig()) -> quintic.QuinticChain:  # noqa: B008
+def four_stage(plan: Plan, vhp: VHPConfig = VHPConfig(), wam: WAMParams | None = None) -> quintic.QuinticChain:  # noqa: B008
     """[M11] §III-A's movement as quintics (7–9) through the plan's hitting state.
 
     Stages (absolute time from the plan's start, knots t_0 … t_4):
       awaiting [0, t_1]: from (q₀, q̇₀, 0) to (q₀, 0, 0), waiting until the hitting point is well known;
       preparation [t_1, t_2]: to the backswing posture q_b = q_f − ½ q̇_f T_hit at rest (zero velocity and
-        acceleration), t_2 = T − T_hit;
+        acceleration), t_2 = T − T_hit; q_b is clipped to the joint range of ``wam`` (default ``WAMParams()``):
+        a hitting posture near a joint's end (the wrist at ±1.5 rad for balls straight at the centre
+        posture) would otherwise swing back past it;
       hitting [t_2, T]: to (q_f, q̇_f, 0), T_hit = ``vhp.hitting_time`` (≈ 80 ms) — a constant-acceleration
         swing would cover ½ q̇_f T_hit, which is what the backswing provides;
       finishing [T, T + T_rest]: decelerate to the rest posture (q_rest, 0, 0).
@@ -49,7 +51,10 @@ def four_stage(plan: Plan, vhp: VHPConfig = VHPConfig()) -> quintic.QuinticChain
     t2 = T - t_hit
     t1 = jnp.maximum(t2 - vhp.preparation_time, jnp.minimum(1e-3, 0.5 * t2))
     zero = jnp.zeros_like(plan.q_f)
-    q_b = plan.q_f - 0.5 * plan.qd_f * t_hit[..., None]
+    wam = WAMParams() if wam is None else wam
+    # The backswing of a hitting posture near a joint's end would leave its range: it stops at the limit
+    # (a shorter, faster hitting stage for that joint).
+    q_b = jnp.clip(plan.q_f - 0.5 * plan.qd_f * t_hit[..., None], jnp.asarray(wam.q_min), jnp.asarray(wam.q_max))
     q = jnp.stack([plan.q0, plan.q0, q_b, plan.q_f, plan.q_rest])
     qd = jnp.stack([plan.qd0, zero, zero, plan.qd_f, zero])
     qdd = jnp.stack([zero] * 5)
