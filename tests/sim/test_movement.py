@@ -36,7 +36,7 @@ def test_four_stage_movement_passes_the_hitting_state_and_rests():
         vhp_stages.evaluate_movement(plan, 0.0, "cubic")
 
 
-def test_verify_executes_the_four_stages_and_reports_their_limits():
+def test_four_stage_limits_are_its_own():
     """The elbow at 6 rad/s at the hit, 0.9 rad from its resting 1.5 rad: the plan's cubic return brakes it
     within its 3.1 rad limit (to 2.92 rad), the four stages' quintic finishing stage (zero acceleration at the
     hit) overshoots it (3.18 rad)."""
@@ -48,10 +48,19 @@ def test_verify_executes_the_four_stages_and_reports_their_limits():
     assert bool(jnp.all(within_limits(*vhp_stages.evaluate_movement(plan, t, "plan"), wam, 1e-6)))
     q, _, _ = vhp_stages.evaluate_movement(plan, t, "four_stage")
     assert float(jnp.max(q[:, 3])) > wam.q_max[3] + 0.05
-    ball = jnp.asarray([0.0, -3.0, -0.5]), jnp.asarray([0.0, 4.0, 1.0])
-    assert not bool(verify_plan(plan, *ball, movement="four_stage", horizon=T + 1.0).limits_ok)
     assert not bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(plan), wam))  # the loop's acceptance check
     assert bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(_plan(2.0)), wam))
+
+
+@pytest.mark.slow
+def test_verify_plan_executes_the_movement_asked():
+    """verify_plan(movement="four_stage") executes the four stages: their limits, not the plan's cubics'."""
+    plan = _plan(6.0, 0.3)
+    ball = jnp.asarray([0.0, -3.0, -0.5]), jnp.asarray([0.0, 4.0, 1.0])
+    assert bool(verify_plan(plan, *ball, movement="plan", horizon=T + 1.0).limits_ok)
+    assert not bool(verify_plan(plan, *ball, movement="four_stage", horizon=T + 1.0).limits_ok)
+    with pytest.raises(ValueError, match="^movement: expected one of"):
+        verify_plan(plan, *ball, movement="quintic")
 
 
 def test_movement_is_validated():
