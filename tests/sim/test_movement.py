@@ -48,8 +48,12 @@ def test_four_stage_limits_are_its_own():
     assert bool(jnp.all(within_limits(*vhp_stages.evaluate_movement(plan, t, "plan"), wam, 1e-6)))
     q, _, _ = vhp_stages.evaluate_movement(plan, t, "four_stage")
     assert float(jnp.max(q[:, 3])) > wam.q_max[3] + 0.05
-    assert not bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(plan), wam))  # the loop's acceptance check
+    assert not bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(plan), wam))
     assert bool(vhp_stages.chain_limits_ok(vhp_stages.four_stage(_plan(2.0)), wam))
+    # the loop's acceptance: the status says the four-stage movement is not executable
+    assert int(vhp_stages.with_movement_status(plan, "four_stage", wam).status) == PlanStatus.INFEASIBLE
+    assert int(vhp_stages.with_movement_status(plan, "plan", wam).status) == PlanStatus.CONVERGED
+    assert int(vhp_stages.with_movement_status(_plan(2.0), "four_stage", wam).status) == PlanStatus.CONVERGED
 
 
 @pytest.mark.slow

@@ -369,13 +369,7 @@ def plan_step(agent: AgentState, world: WorldState, conds: Conditions, cfg: SimC
         init = jax.vmap(warm_start)(planning, t) if player.warm_start else None
         plan_one = lambda r, p, i: plan_trial(player, r, p, i, config=cfg.planner)
         cand = jax.vmap(plan_one)(request, conds.model, init).with_start()
-        if cfg.movement == "four_stage":
-            # The four quintic stages are not the plan's cubics: their joint limits are checked here.
-            stages_ok = jax.vmap(lambda p, w: vhp_stages.chain_limits_ok(vhp_stages.four_stage(p), w))(
-                cand, conds.model.wam
-            )
-            bad = cand.ok & ~stages_ok
-            cand = cand._replace(status=jnp.where(bad, PlanStatus.INFEASIBLE, cand.status).astype(cand.status.dtype))
+        cand = jax.vmap(lambda p, w: vhp_stages.with_movement_status(p, cfg.movement, w))(cand, conds.model.wam)
         finite = jnp.all(jnp.isfinite(cand.q_f), -1) & jnp.all(jnp.isfinite(cand.qd_f), -1) & jnp.isfinite(cand.T)
         # Plan.ok: constraints and limits met (CONVERGED, or MAX_ITERATIONS: met, optimality not certified),
         # the planner's own acceptance, so the loop executes the plan ``ttjax.plan`` would.

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from ttjax.params import WAMParams
 from ttjax.planning import limits, quintic
 from ttjax.planning.players.vhp import VHPConfig
-from ttjax.planning.types import Plan
+from ttjax.planning.types import Plan, PlanStatus
 
 __all__ = [
     "MOVEMENTS",
@@ -25,6 +25,7 @@ __all__ = [
     "evaluate_movement",
     "movement_start",
     "chain_limits_ok",
+    "with_movement_status",
 ]
 
 MOVEMENTS = ("plan", "four_stage")
@@ -92,3 +93,13 @@ def movement_start(plan: Plan, t: jax.Array, movement: str = "plan") -> jax.Arra
     times = four_stage(plan).times
     t = jnp.asarray(t)
     return jnp.max(jnp.where(times <= t, times, 0.0), axis=0)
+
+
+def with_movement_status(plan: Plan, movement: str, wam: WAMParams) -> Plan:
+    """``plan`` (unbatched) with the status INFEASIBLE where it is usable but its ``movement`` is not: the
+    four stages are not the plan's cubics, so their joint limits (``chain_limits_ok``) are their own. A
+    "plan" movement is the one its player checked: the plan is returned as it is."""
+    if movement == "plan":
+        return plan
+    bad = plan.ok & ~chain_limits_ok(four_stage(plan), wam)
+    return plan._replace(status=jnp.where(bad, PlanStatus.INFEASIBLE, plan.status).astype(plan.status.dtype))
