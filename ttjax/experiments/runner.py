@@ -38,7 +38,7 @@ from ttjax.experiments.folder import (
 )
 from ttjax.experiments.progress import sweep_bar
 from ttjax.experiments.schema import SweepConfig
-from ttjax.experiments.summary import summarize
+from ttjax.experiments.summary import summarize, write_comparison
 
 __all__ = ["MAX_CACHED_SIMULATORS", "run_sweep", "parallel_groups"]
 
@@ -189,3 +189,4 @@ def _run_locked(
         work(lambda n: None, lambda msg: None)
     if len(done) == len(chunks):
         summarize(out, plots=plots)
+        write_comparison(out, cfg.published, cfg.name, plots=plots)
