@@ -10,6 +10,8 @@ The public API:
   ttjax.physics.ball        flight, table rebound, racket contact, prediction with differentiable events
   ttjax.physics.kinematics  WAM racket pose, normal and velocity
   ttjax.plan        strike planning (see ttjax.planning.planner)
+  ttjax.plan_differentiable  the same, differentiable by the implicit-function theorem (ttjax.planning.gradients)
+  ttjax.tune        strategy tuning by gradient (see ttjax.strategy.tune)
   ttjax.fit         parameter estimation from recorded trials, direct or through simulator rollouts (see ttjax.estimation.sysid)
   ttjax.simulate    batched closed-loop MJX rollouts (see ttjax.sim)
 """
@@ -31,6 +33,8 @@ _ATTRS = {
     "save_params": ("ttjax.params", "save_params"),
     "plan": ("ttjax.planning.planner", "plan"),
     "Plan": ("ttjax.planning.planner", "Plan"),
+    "plan_differentiable": ("ttjax.planning.gradients", "plan"),
+    "tune": ("ttjax.strategy.tune", "tune"),
     "fit": ("ttjax.estimation.sysid", "fit"),
     "simulate": ("ttjax.sim", "simulate"),
 }
@@ -43,6 +47,7 @@ _SUBMODULES = {
     "data",
     "sim",
     "experiments",
+    "strategy",
 }
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from ttjax.optim import implicit
 from ttjax.optim.constrained import SolverConfig, Status

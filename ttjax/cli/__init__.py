@@ -1,4 +1,4 @@
-"""The ``ttjax`` command line: ``sweep``, ``fit``, ``plan``, ``render`` and ``bench``.
+"""The ``ttjax`` command line: ``sweep``, ``fit``, ``plan``, ``tune``, ``render`` and ``bench``.
 
 Each subcommand lives in its own module of this package and registers itself on the shared Typer app; heavy
 imports (JAX, MuJoCo) happen inside the commands so that ``ttjax --help`` is instant.
@@ -161,7 +161,7 @@ def compiling(what: str) -> Iterator[None]:
 
 def register_commands() -> None:
     """Add every subcommand to ``app`` (each CLI module registers its commands when imported); idempotent."""
-    from ttjax.cli import bench, fit, plan, render, sweep  # noqa: F401
+    from ttjax.cli import bench, fit, plan, render, sweep, tune  # noqa: F401
 
 
 def main() -> None:

@@ -98,7 +98,11 @@ def kkt_adjoint(prob: _Problem, sol: Solution, args, lower, upper, x_bar, cost_b
     m_bound = fixed.astype(dtype)
 
     def lagrangian(x, args):
-        return _total_objective(prob, x, args) + jnp.dot(lam, _vector(prob.eq, x, args)) + jnp.dot(mu, _vector(prob.ineq, x, args))
+        return (
+            _total_objective(prob, x, args)
+            + jnp.dot(lam, _vector(prob.eq, x, args))
+            + jnp.dot(mu, _vector(prob.ineq, x, args))
+        )
 
     grad_l = jax.grad(lagrangian)
 

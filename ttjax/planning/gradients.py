@@ -39,7 +39,9 @@ def _gate(plan: Plan) -> Plan:
     """The plan, its derivatives zero where it is not CONVERGED (values unchanged)."""
     converged = plan.status == PlanStatus.CONVERGED
     keep = lambda a: jnp.where(converged, a, jax.lax.stop_gradient(a))
-    fields = {f: keep(getattr(plan, f)) for f in Plan._fields if f not in _CONSTANT_FIELDS and getattr(plan, f) is not None}
+    fields = {
+        f: keep(getattr(plan, f)) for f in Plan._fields if f not in _CONSTANT_FIELDS and getattr(plan, f) is not None
+    }
     constant = {f: jax.lax.stop_gradient(getattr(plan, f)) for f in _CONSTANT_FIELDS}
     return plan._replace(**fields, **constant)
 
