@@ -24,7 +24,6 @@ import jax.numpy as jnp
 from ttjax.optim import implicit
 from ttjax.params import Params
 from ttjax.planning import inputs, pipeline
-from ttjax.planning import strike as strikemod
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
 __all__ = ["plan_one", "plan", "PLAYERS"]
@@ -59,19 +58,7 @@ def plan_one(
         raise ValueError(f"player: {player!r} has no differentiable plan (expected one of {', '.join(PLAYERS)})")
     prep = pipeline.prepare(request, params, config)
     prep = prep._replace(x0=jax.lax.stop_gradient(prep.x0), multipliers=None)
-    call = pipeline.solver_call(player, config)
-    sol = implicit.solve(
-        call.objective,
-        prep.x0,
-        prep.problem,
-        eq=call.eq,
-        ineq=call.ineq,
-        residuals=call.residuals,
-        bounds=strikemod.bounds(prep.problem),
-        config=call.config,
-        valid=prep.valid,
-    )
-    return _gate(pipeline.finish(prep, sol, config))
+    return _gate(pipeline.solve_prepared(prep, player, config, solve=implicit.solve))
 
 
 @partial(jax.jit, static_argnames=("player", "config"))

@@ -175,10 +175,15 @@ def solve_prepared(
     prep: Prepared,
     player: str = "focused",
     config: PlannerConfig = PlannerConfig(),  # noqa: B008
+    *,
+    solve=constrained.solve,
 ) -> Plan:
-    """Steps 5–6 for one ball: solve the player's problem (``solver_call``) and ``finish`` the plan."""
+    """Steps 5–6 for one ball: solve the player's problem (``solver_call``) and ``finish`` the plan.
+
+    ``solve``: the solver, ``constrained.solve`` or one with its signature (``ttjax.optim.implicit.solve``:
+    the same solve, differentiable by the implicit-function theorem)."""
     call = solver_call(player, config)
-    sol = constrained.solve(
+    sol = solve(
         call.objective,
         prep.x0,
         prep.problem,

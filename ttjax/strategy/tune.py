@@ -121,12 +121,12 @@ def _posture(config: TuneConfig) -> jax.Array:
     return jnp.asarray(INIT_POSTURES[config.gun], jnp.float64)
 
 
-def batch_loss(strategy: Strategy, balls: Balls, params: Params, config: TuneConfig):
-    """Mean soft-outcome loss of a batch (differentiable in ``strategy``), and (soft return rate, share of
-    CONVERGED plans) as auxiliary values."""
+def _plan_estimates(planner, strategy: Strategy, balls: Balls, params: Params, config: TuneConfig):
+    """The Focused Player's plans of the estimated balls from the gun's posture, at rest, by ``planner``
+    (``ttjax.plan`` or ``ttjax.planning.gradients.plan``)."""
     n = balls.pos.shape[0]
     q0 = jnp.broadcast_to(_posture(config), (n, 7))
-    plan = gradients.plan(
+    return planner(
         q0,
         jnp.zeros((n, 7)),
         balls.est_pos,
@@ -137,6 +137,13 @@ def batch_loss(strategy: Strategy, balls: Balls, params: Params, config: TuneCon
         params=params,
         config=config.planner,
     )
+
+
+def batch_loss(strategy: Strategy, balls: Balls, params: Params, config: TuneConfig):
+    """Mean soft-outcome loss of a batch (differentiable in ``strategy``), and (soft return rate, share of
+    CONVERGED plans) as auxiliary values."""
+    n = balls.pos.shape[0]
+    plan = _plan_estimates(gradients.plan, strategy, balls, params, config)
     spin = jnp.zeros((n, 3))
     m = jax.vmap(lambda p, x, v, w: soft_outcome.margins(p, x, v, w, params))(
         plan._replace(multipliers=None), balls.pos, balls.vel, spin
@@ -170,18 +177,7 @@ def evaluate(strategy: Strategy, n: int, seed: int, params: Params, config: Tune
     from ttjax.planning.verify import Outcome, verify_plan
 
     balls = sample_balls(jax.random.PRNGKey(seed), n, config)
-    q0 = np.broadcast_to(np.asarray(_posture(config)), (n, 7))
-    plans = plan_batch(
-        q0,
-        np.zeros((n, 7)),
-        balls.est_pos,
-        balls.est_vel,
-        player="focused",
-        goal=strategy.goal(params),
-        t_land=strategy.t_land,
-        params=params,
-        config=config.planner,
-    )
+    plans = _plan_estimates(plan_batch, strategy, balls, params, config)
     check = verify_plan(plans, balls.pos, balls.vel, params=params)
     returned = np.asarray(plans.ok & (check.outcome == Outcome.RETURNED))
     k = int(returned.sum())
