@@ -82,8 +82,8 @@ def test_soft_outcome_gradient_matches_finite_differences(focused):
     assert m[0] > 0.0 and np.all(m[2:] > 0.0)  # hit and landed inside the court (the net margin may be small)
     err = _relative_errors(jac, fd, np.arange(15, 21), np.array([3, 4, 6]))  # margins w.r.t. goal x, y, T_land
     assert np.all(err < TOL), err
-    # the landing follows the goal: d(far margin)/d(goal y) ≈ 1, d(right margin)/d(goal x) ≈ −1
-    np.testing.assert_allclose([fd[19, 4], fd[17, 3]], [1.0, -1.0], atol=0.1)
+    # the landing follows the goal: d(far)/d(goal y) ≈ 1, d(left)/d(goal x) ≈ 1, d(right)/d(goal x) ≈ −1
+    np.testing.assert_allclose([fd[19, 4], fd[17, 3], fd[18, 3]], [1.0, 1.0, -1.0], atol=0.1)
 
 
 @pytest.mark.slow
