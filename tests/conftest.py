@@ -1,12 +1,32 @@
 """Test configuration: float64 everywhere (reference values are checked to 1e-9), shared data paths."""
 
 import importlib.util
+import os
+import tempfile
 from pathlib import Path
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+_CACHE_ENV = "TTJAX_TEST_COMPILE_CACHE"
+
+
+def _share_compiled_programs() -> None:
+    """One persistent compilation cache per test session, shared by the pytest-xdist workers (they inherit the
+    controller's environment): a program that several test files compile (a planner, the closed loop) is
+    compiled once and loaded by the others. A fresh folder per session, so no test sees an earlier run's
+    programs; tests of the cache itself set their own folder."""
+    folder = os.environ.get(_CACHE_ENV)
+    if folder is None:
+        folder = tempfile.mkdtemp(prefix="ttjax-test-jaxcache-")
+        os.environ[_CACHE_ENV] = folder
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+_share_compiled_programs()
 
 TEST_DATA = Path(__file__).parent / "data"
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

@@ -431,8 +431,9 @@ def test_static_groups_run_concurrently_as_one_at_a_time(tmp_path, tiny, monkeyp
 
 
 def test_results_have_an_explicit_schema_with_units_and_fingerprint(tiny):
-    """Chunks are written under ``RESULT_FIELDS``: vectors as fixed-size lists of float64, SI units in the
-    field metadata, the sweep's fingerprint and the ttjax version in the file's metadata."""
+    """Chunks are written under ``RESULT_FIELDS``: vectors as lists of three float64 (variable-size lists, whose
+    nulls every pyarrow reads back from Parquet: apache/arrow#35692), SI units in the field metadata, the
+    sweep's fingerprint and the ttjax version in the file's metadata."""
     import pyarrow as pa
 
     import ttjax
@@ -440,7 +441,7 @@ def test_results_have_an_explicit_schema_with_units_and_fingerprint(tiny):
 
     schema = pq.read_schema(tiny["out"] / "chunk-00000.parquet")
     assert [(f.name, f.type) for f in schema] == [(f.name, f.type) for f in RESULT_FIELDS]
-    assert schema.field("gun_pos").type == pa.list_(pa.float64(), 3) == schema.field("goal").type
+    assert schema.field("gun_pos").type == pa.list_(pa.float64()) == schema.field("goal").type
     units = {"hit_offset": "m", "hit_time": "s", "init_vel_x": "m/s", "peak_qd_1": "rad/s", "topspin": "rad/s"}
     assert {k: unit(schema, k) for k in units} == units and unit(schema, "outcome") == ""
     meta = schema.metadata

@@ -21,8 +21,10 @@ from ttjax.experiments.schema import AXES, CHUNK_LAYOUT, SweepConfig
 
 __all__ = ["RESULT_FIELDS", "result_schema", "results_table", "read_results", "unit"]
 
-VEC3 = pa.list_(pa.float64(), 3)
-"""A 3-vector column: a fixed-size list of three float64."""
+VEC3 = pa.list_(pa.float64())
+"""A 3-vector column: a list of three float64, null where the axis is unset (the gun's own position, say).
+Not Arrow's fixed-size list: pyarrow before the fix of apache/arrow#35692 (e.g. the GPU image's) writes null
+fixed-size lists to Parquet but cannot read them back ("Expected all lists to be of size=3")."""
 
 _AXIS_TYPES = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": pa.string(), "vec3": VEC3}
 _AXIS_TYPES["goal"] = VEC3

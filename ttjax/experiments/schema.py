@@ -68,9 +68,9 @@ MAX_TRIALS = 10_000_000
 MAX_CHUNK = 10_000
 """Most trials per chunk: a batch's memory and its host-side setup grow linearly with its trials."""
 
-CHUNK_LAYOUT = 3
+CHUNK_LAYOUT = 4
 """Version of the chunk plan and of the chunk files' layout, part of the fingerprint: a folder chunked or
-written otherwise is not resumed (3: typed Parquet schema, vectors as fixed-size lists)."""
+written otherwise is not resumed (3: typed Parquet schema, vectors as fixed-size lists; 4: vectors as variable-size lists)."""
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "default_sweep.toml"
 """The packaged default sweep."""
