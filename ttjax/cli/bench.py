@@ -176,6 +176,26 @@ def bench_table2(
     )
 
 
+@bench_app.command("robust")
+def bench_robust(
+    out: Path = _OUT,
+    balls: int = typer.Option(100, help="Launches per gun side."),
+    sides: str = typer.Option("left,centre,right", help="Comma-separated gun sides (robot in the opposite posture)."),
+    noise: float = typer.Option(0.02, help="Camera noise per coordinate, m ([K18] Fig. 9a: 0.02)."),
+    weight: float = typer.Option(1.0, help="PlannerConfig.robust_weight W of the robust plans."),
+    seed: int = typer.Option(0, help="Seed of the launches and the camera noise."),
+) -> None:
+    """[K18] Fig. 9a: returns of mean-state vs robust (EKF covariance) Focused-Player plans, planning once."""
+    at_least(balls, "--balls", 1)
+    names = choices(sides, "--sides", ("left", "centre", "right"))
+    at_least(noise, "--noise", 0.0, strict=True)
+    at_least(weight, "--weight", 0.0)
+    configure_jax(True)
+    from ttjax.bench import robust
+
+    robust.run(out, balls=balls, seed=seed, noise=noise, sides=tuple(names), weight=weight)
+
+
 @bench_app.command("calibrate")
 def bench_calibrate(
     out: Path = _OUT,

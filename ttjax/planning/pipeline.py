@@ -8,6 +8,9 @@
 5. solve the player's constrained problem with ``ttjax.optim.constrained`` (augmented Lagrangian);
 6. check the joint limits densely along strike and return and set the per-ball status.
 
+With a ball-state covariance (``cov``, a robust plan: ``ttjax.planning.robust``) step 1 also predicts its
+sigma points and step 5 adds the expected racket–ball offset over them to the Focused Player's objective.
+
 Steps 1–4 are ``prepare``, 5–6 ``solve_prepared`` (``solver_call`` + ``finish``): ``ttjax.planning.planner``
 compiles them as stages for batches, and solves large batches in refilled lanes (``ttjax.optim.batch``). ``plan_one`` is both, the ``PlanFn`` of the registry's "focused" and "defensive" players.
 """
@@ -23,18 +26,34 @@ import jax.numpy as jnp
 from ttjax.optim import constrained
 from ttjax.params import Params
 from ttjax.physics import predict as predictmod
-from ttjax.planning import limits, targets
+from ttjax.planning import limits, robust, targets
 from ttjax.planning import strike as strikemod
 from ttjax.planning.players import defensive, focused
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
-__all__ = ["PROBLEMS", "Prepared", "SolverCall", "prepare", "solver_call", "finish", "solve_prepared", "plan_one"]
+__all__ = [
+    "PROBLEMS",
+    "ROBUST_PROBLEMS",
+    "Prepared",
+    "SolverCall",
+    "prepare",
+    "solver_call",
+    "finish",
+    "solve_prepared",
+    "plan_one",
+]
 
 PROBLEMS = {
     "focused": (focused.objective, None, focused.equalities, focused.inequalities),
     "defensive": (defensive.objective, defensive.residuals, defensive.equalities, defensive.inequalities),
 }
 """The optimising players' problems: (objective, least-squares residuals or None, equalities, inequalities)."""
+
+ROBUST_PROBLEMS = {
+    "focused": (focused.objective, robust.residuals, focused.equalities, focused.inequalities),
+}
+"""The players with a robust plan (``ttjax.planning.robust``): the Focused Player with the expected squared
+racket–ball offset over the sigma points as least-squares residuals added to its effort."""
 
 
 class Prepared(NamedTuple):
@@ -52,6 +71,7 @@ def prepare(
     params: Params,
     config: PlannerConfig = PlannerConfig(),  # noqa: B008 (frozen, hashable)
     init: Plan | None = None,
+    cov: jax.Array | None = None,
 ) -> Prepared:
     """Steps 1–4 of the pipeline for one ball: prediction, hitting window, desired racket quantities, x₀.
 
@@ -61,6 +81,10 @@ def prepare(
 
     Non-finite inputs are replaced by harmless values and flagged (``valid`` False; ``inputs_ok`` False where
     the bad input is not the ball's state), so nothing downstream sees a NaN.
+
+    ``cov``: the ball state's covariance (6, 6) for a robust plan (checked by the caller,
+    ``robust.check_covariance``): its sigma points are predicted on the same grid
+    (``robust.propagate``) into ``problem.sigma``; None: the mean-state plan (``problem.sigma`` None).
     """
     request, ball_ok, inputs_ok = strikemod.sanitize_request(request, params, config.t_land)
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
@@ -98,6 +122,21 @@ def prepare(
         weights=jnp.ones(7, dtype),
         params=params,
     )
+    if cov is not None:
+        cov = jnp.asarray(cov, dtype)
+        cov_ok = jnp.all(jnp.isfinite(cov))
+        inputs_ok = inputs_ok & cov_ok  # a non-finite covariance is a bad input (INVALID_INPUT)
+        sigma = robust.propagate(
+            ball_pos,
+            ball_vel,
+            spin,
+            jnp.where(cov_ok, cov, 0.0),
+            params,
+            dt=config.path_dt,
+            horizon=config.horizon,
+            penalty=config.robust_weight,
+        )
+        problem = problem._replace(sigma=sigma)
     lo, hi = strikemod.bounds(problem)
     return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
 
@@ -112,14 +151,17 @@ class SolverCall(NamedTuple):
     config: constrained.SolverConfig
 
 
-def solver_call(player: str, config: PlannerConfig) -> SolverCall:
-    """The player's problem ("focused" or "defensive", ``PROBLEMS``) and its solver settings."""
-    objective, residuals, eq, ineq = PROBLEMS[player]
+def solver_call(player: str, config: PlannerConfig, robust_plan: bool = False) -> SolverCall:
+    """The player's problem ("focused" or "defensive", ``PROBLEMS``; with ``robust_plan``
+    ``ROBUST_PROBLEMS``) and its solver settings."""
+    objective, residuals, eq, ineq = (ROBUST_PROBLEMS if robust_plan else PROBLEMS)[player]
     solver_config = dataclasses.replace(config.solver, hessian=config.focused_hessian)
     if player == "defensive":
         solver_config = dataclasses.replace(
             config.solver, max_iterations=config.defensive_iterations, hessian=config.defensive_hessian
         )
+    if robust_plan:
+        solver_config = dataclasses.replace(solver_config, max_iterations=config.robust_iterations)
     return SolverCall(objective, residuals, eq, ineq, solver_config)
 
 
@@ -182,7 +224,7 @@ def solve_prepared(
 
     ``solve``: the solver, ``constrained.solve`` or one with its signature (``ttjax.optim.implicit.solve``:
     the same solve, differentiable by the implicit-function theorem)."""
-    call = solver_call(player, config)
+    call = solver_call(player, config, robust_plan=prep.problem.sigma is not None)
     sol = solve(
         call.objective,
         prep.x0,
@@ -205,6 +247,7 @@ def plan_one(
     init: Plan | None = None,
     *,
     player: str = "focused",
+    cov: jax.Array | None = None,
 ) -> Plan:
     """Plan one strike of an optimising player (unbatched, jittable; ``vmap`` it for batches).
 

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from ttjax.optim import batch as batchmod
 from ttjax.params import Params
 from ttjax.planning import inputs, pipeline, strike
+from ttjax.planning import robust as robustmod
 from ttjax.planning.pipeline import Prepared
 from ttjax.planning.players import hold, vhp
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, Player, StrikeRequest
@@ -137,12 +138,15 @@ def plan_one(
 
 
 @partial(jax.jit, static_argnames=("config",))
-def _prepare_flat(request: StrikeRequest, params: Params, init: Plan | None, *, config: PlannerConfig) -> Prepared:
-    def one(r, i):
-        prep = pipeline.prepare(r, params, config, i)
+def _prepare_flat(
+    request: StrikeRequest, params: Params, init: Plan | None, cov=None, *, config: PlannerConfig
+) -> Prepared:
+    def one(r, i, c):
+        prep = pipeline.prepare(r, params, config, i, c)
         return prep._replace(problem=prep.problem._replace(params=None))  # shared: not batched
 
-    return jax.vmap(one, in_axes=(0, None if init is None else 0))(request, init)
+    axes = (0, None if init is None else 0, None if cov is None else 0)
+    return jax.vmap(one, in_axes=axes)(request, init, cov)
 
 
 @partial(jax.jit, static_argnames=("player", "config"))
@@ -173,7 +177,7 @@ def lane_count(batch: int, config: PlannerConfig) -> int:
 
 def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     """The solve stage in refilled lanes (``ttjax.optim.batch.solve_many``), then the plans' statuses."""
-    call = pipeline.solver_call(player, config)
+    call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
     problem, bounds = _lane_problem(prep, params)
     sol = batchmod.solve_many(
         call.objective,
@@ -199,9 +203,10 @@ def _solve_stage(prep: Prepared, params: Params, *, player: str, config: Planner
     return _solve_flat(prep, params, player=player, config=config)
 
 
-def _plan_flat(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config) -> Plan:
+def _plan_flat(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config, cov=None) -> Plan:
     """Batched planning of an optimising player in its jitted stages (see module doc)."""
-    return _solve_stage(_prepare_flat(request, params, init, config=config), params, player=player, config=config)
+    prep = _prepare_flat(request, params, init, cov, config=config)
+    return _solve_stage(prep, params, player=player, config=config)
 
 
 def plan(
@@ -218,6 +223,7 @@ def plan(
     params: Params | None = None,
     init: Plan | None = None,
     config: PlannerConfig | None = None,
+    robust=None,
 ) -> Plan:
     """Plan table tennis strikes for a batch of balls ([K18] §4).
 
@@ -235,6 +241,12 @@ def plan(
       params: the setup (default ``Params()``).
       init: a previous ``Plan`` of the same batch shape (warm start / online correction).
       config: ``PlannerConfig``.
+      robust: the covariance of the ball state (ball_pos, ball_vel) (6, 6) or per ball (..., 6, 6), m and
+        m/s (e.g. the EKF's, ``ttjax.estimation.ekf``): the Focused Player then plans against the ball's
+        uncertainty — the expected squared racket–ball offset in the racket plane over the unscented
+        sigma points, predicted to the hit, weighted by ``config.robust_weight``, is added to its effort
+        (``ttjax.planning.robust``, docs/gradients.md#robust-plans). None (default): the mean-state plan.
+        ValueError unless it is finite, symmetric and positive semi-definite of shape (..., 6, 6).
     Returns:
       A ``Plan`` with the broadcast batch shape of the inputs; check ``plan.status`` per ball.
     """
@@ -242,6 +254,10 @@ def plan(
     _check_type("params", params, Params, "a ttjax.Params (e.g. ttjax.load_params(path))")
     _check_type("config", config, PlannerConfig, "a PlannerConfig")
     _check_type("init", init, Plan, "a previous Plan")
+    if robust is not None:
+        _check_robust_player(player)
+        if not isinstance(robust, jax.core.Tracer):
+            robust = robustmod.check_covariance(robust)
     if isinstance(q_rest, str):
         return _plan_with_rest_posture(
             q0,
@@ -256,6 +272,7 @@ def plan(
             params=params,
             init=init,
             config=config,
+            robust=robust,
         )
     if player == "vhp":
         return vhp.plan_vhp(
@@ -274,10 +291,31 @@ def plan(
     config = PlannerConfig() if config is None else config
     f = inputs.flatten_inputs(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land)
     init_flat = None if init is None else inputs.flatten_like(init, f.batch)
-    return inputs.unflatten(_plan_flat(f.request, params, init_flat, player=player, config=config), f.batch)
+    cov = None if robust is None else _flat_covariance(robust, f.batch, f.request.ball_pos.dtype)
+    return inputs.unflatten(_plan_flat(f.request, params, init_flat, player=player, config=config, cov=cov), f.batch)
 
 
-def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, goal, t_land, params, init, config):
+def _check_robust_player(player: str) -> None:
+    if player not in pipeline.ROBUST_PROBLEMS:
+        have = ", ".join(map(repr, pipeline.ROBUST_PROBLEMS))
+        raise ValueError(f"robust: only the {have} player plans against the ball's covariance, got player {player!r}")
+
+
+def _flat_covariance(cov, batch: tuple, dtype) -> jax.Array:
+    """The covariance (..., 6, 6) broadcast to the balls' batch shape and flattened to (n, 6, 6)."""
+    shape = jnp.shape(cov)
+    if len(shape) < 2 or shape[-2:] != (6, 6):
+        raise ValueError(f"robust: expected a ball-state covariance of shape (..., 6, 6) (b, ḃ), got {shape}")
+    try:
+        full = jnp.broadcast_to(jnp.asarray(cov, dtype), batch + (6, 6))
+    except ValueError:
+        raise ValueError(f"robust: batch shape {shape[:-2]} does not broadcast with the balls' {batch}") from None
+    return full.reshape((-1, 6, 6))
+
+
+def _plan_with_rest_posture(
+    q0, qd0, ball_pos, ball_vel, mode, *, player, spin, goal, t_land, params, init, config, robust=None
+):
     if mode != "optimise":
         raise ValueError(f"q_rest: expected an array of shape (..., 7) or 'optimise', got {mode!r}")
     from ttjax.planning import rest
@@ -294,6 +332,7 @@ def _plan_with_rest_posture(q0, qd0, ball_pos, ball_vel, mode, *, player, spin, 
         params=params,
         init=init,
         config=config,
+        robust=robust,
     )
     batch, dtype = out.T.shape, out.T.dtype
     vec = lambda a: jnp.broadcast_to(jnp.asarray(a, dtype), batch + (3,)).reshape(-1, 3)

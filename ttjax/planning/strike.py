@@ -55,6 +55,8 @@ class StrikeProblem(NamedTuple):
       face: racket face used, ±1.
       weights: per-joint effort weights R (7,).
       params: the setup.
+      sigma: the sigma points' predicted paths of a robust plan (``ttjax.planning.robust.SigmaPaths``), or
+        None (the mean-state plan).
     """
 
     q0: jax.Array
@@ -68,6 +70,7 @@ class StrikeProblem(NamedTuple):
     face: jax.Array
     weights: jax.Array
     params: Params
+    sigma: object = None
 
 
 def split(x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -181,6 +181,11 @@ class PlannerConfig:
         the batch, at least 8 (``batch.default_lanes``); a batch of at most that many balls is one vmapped
         solve. Measured on the 2-core CPU, 96 gun balls (mean 21 / 45 iterations, at most 80 / 150): Focused
         Player 10 → 98 strikes/s with 16 lanes, Defensive Player 17 → 29 strikes/s with 32 lanes.
+      robust_weight: W of a robust plan (``ttjax.plan(..., robust=Σ)``, ``ttjax.planning.robust``): the
+        Focused Player minimises its effort + W · E‖d‖²/r_R², E‖d‖² the expected squared racket–ball offset
+        in the racket plane over the sigma points. Unused by mean-state plans.
+      robust_iterations: iteration budget of a robust plan (its hitting time moves further from the
+        initial guess than the mean plan's: measured median ≈ 35 iterations against ≈ 10).
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
         what the ball can tell apart.
@@ -202,6 +207,8 @@ class PlannerConfig:
     defensive_hessian: str = "structured"
     lanes: int | None = None
     lane_steps: int = 8
+    robust_weight: float = 1.0
+    robust_iterations: int = 200
 
     def __post_init__(self):
         lanes_ok = self.lanes is None or (isinstance(self.lanes, int) and not isinstance(self.lanes, bool))
@@ -209,6 +216,12 @@ class PlannerConfig:
             raise ValueError(f"lanes: expected None or a positive int, got {self.lanes!r}")
         if isinstance(self.lane_steps, bool) or not isinstance(self.lane_steps, int) or self.lane_steps < 1:
             raise ValueError(f"lane_steps: expected a positive int, got {self.lane_steps!r}")
+        it = self.robust_iterations
+        if isinstance(it, bool) or not isinstance(it, int) or it < 1:
+            raise ValueError(f"robust_iterations: expected a positive int, got {it!r}")
+        w = self.robust_weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
+            raise ValueError(f"robust_weight: expected a finite number >= 0, got {w!r}")
 
 
 class StrikeRequest(NamedTuple):
