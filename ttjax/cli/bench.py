@@ -190,7 +190,7 @@ def bench_robust(
     names = choices(sides, "--sides", ("left", "centre", "right"))
     at_least(noise, "--noise", 0.0, strict=True)
     at_least(weight, "--weight", 0.0)
-    configure_jax(True)
+    configure_jax(True)  # counts returned balls, no timing: the persistent compilation cache stays on
     from ttjax.bench import robust
 
     robust.run(out, balls=balls, seed=seed, noise=noise, sides=tuple(names), weight=weight)
