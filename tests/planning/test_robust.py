@@ -144,13 +144,21 @@ def test_offsets_are_the_in_plane_offsets_where_the_balls_meet_the_face():
 
 
 def test_expected_offset_and_residuals_weigh_the_sigma_points():
-    deltas = np.array([[0.02, 0.0, 0.0], [0.0, 0.0, 0.04], [0.0, 0.0, 0.0], [0.05, 0.05, 0.05]])
-    d, e2, r, _ = _straight(jnp.asarray(deltas), _w([0.5, 0.25, 0.25, 0.0]))
+    # point 0 is the centre (the mean ball, touching the racket: d₀ = 0, as where (31) holds)
+    deltas = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.04], [0.05, 0.05, 0.05]])
+    d, e2, r, _ = _straight(jnp.asarray(deltas), _w([0.25, 0.5, 0.25, 0.0]))
     d, e2, r = np.asarray(d), float(e2), np.asarray(r)
     assert e2 > 0 and np.sum(d[3] ** 2) > 0  # the zero-weight point's offset does not count
-    np.testing.assert_allclose(e2, 0.5 * np.sum(d[0] ** 2) + 0.25 * np.sum(d[1] ** 2), rtol=1e-12)
+    np.testing.assert_allclose(d[0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(e2, 0.5 * np.sum(d[1] ** 2) + 0.25 * np.sum(d[2] ** 2), rtol=1e-12)
     rr = Params().ball.racket_radius
     np.testing.assert_allclose(0.5 * r @ r, 2.0 * e2 / rr**2, rtol=1e-12)  # ½‖r‖² = W E‖d‖²/r_R², W = 2
+    # the residuals are offsets relative to the centre's: with every sigma ball at the mean they vanish
+    # wherever the racket is (here one displaced by 3 cm in x: every dᵢ = d₀ ≠ 0)
+    shifted = np.full((4, 3), 0.0) + np.array([0.03, 0.0, 0.0])
+    d_s, _, r_s, _ = _straight(jnp.asarray(shifted), _w([0.25, 0.5, 0.25, 0.0]))
+    assert np.linalg.norm(np.asarray(d_s)[0]) > 0.01
+    np.testing.assert_array_equal(np.asarray(r_s), 0.0)
 
 
 def test_hit_probability_is_the_rayleigh_chance():

@@ -27,18 +27,22 @@ racket plane somewhere else. ``ttjax.plan(..., robust=Σ)`` makes the player acc
    offset at the planned T (for a racket whose normal is tilted against the ball's path the two differ
    by the ball's along-track error). The player then minimises
        ∫q̈ᵀRq̈ (30) + ``PlannerConfig.robust_weight`` · E‖d‖² / r_R²
-   subject to its constraints (31–35) — the term enters the solver as least-squares residuals
-   √(2 wᵢ W)/r_R · dᵢ (``residuals``). The equalities still hold at the mean, so on the feasible set dᵢ
-   vanishes when Σ = 0 and the plan is the mean plan; with Σ the solver chooses the hitting time and the
-   arm's redundancy so that the ball's uncertainty, seen in the racket plane at the contact, is smallest —
-   in practice it hits earlier, before the prediction error has grown (measured: docs/gradients.md).
+   subject to its constraints (31–35). The term enters the solver as least-squares residuals
+   √(2 wᵢ W)/r_R · (dᵢ − d₀) (``residuals``), d₀ the offset of the centre sigma point, the mean ball:
+   the racket equalities (31–33) still hold at the mean, so on the feasible set d₀ = 0 and the residuals'
+   squares sum to W · E‖d‖²/r_R²; and for Σ = 0 every sigma point is the mean, the residuals vanish (to
+   rounding) for every x, and the solver takes the mean-state plan's steps to the mean-state plan. With Σ
+   it chooses the hitting time and the arm's redundancy so that the ball's uncertainty, seen in the racket
+   plane at the contact, is smallest — in practice it hits earlier, before the prediction error has grown
+   (measured: docs/gradients.md#robust-plans).
 
 Why the expectation and not a chance constraint P(‖d‖ > r_R) ≤ δ: for a zero-mean isotropic Gaussian
 in-plane offset the hit probability is 1 − exp(−r_R²/E‖d‖²) (Rayleigh), a decreasing function of E‖d‖²,
 so minimising E‖d‖² maximises the (approximate) expected hit; the chance constraint is the same quantity
 bounded — E‖d‖² ≤ r_R²/ln(1/δ) — and is infeasible whenever the ball is too uncertain anywhere in the
-window (2 cm camera noise after 12 frames gives ≈ 7–10 cm in the plane, more than that bound for any
-useful δ), which would leave no plan at all, where the expectation still returns the best strike. And it
+window (δ = 0.1 asks for √E‖d‖² ≤ 5.0 cm; after 12 frames of 2 cm camera noise the best hitting times
+reach 6.8–8.3 cm rms, docs/gradients.md#robust-plans), which would leave no plan at all, where the
+expectation still returns the best strike. And it
 is cheap: 12 extra predictions per plan (one batched call) and 13 interpolations per solver evaluation;
 the sum of squares is smooth wherever the contact is (the crossing time's denominator is kept below
 −``MIN_APPROACH``, τ within ±``MAX_SHIFT``).
@@ -199,10 +203,12 @@ def expected_offset(x: jax.Array, p) -> jax.Array:
 
 
 def residuals(x: jax.Array, p) -> jax.Array:
-    """Least-squares residuals of the robust term: ½‖·‖² = W · E‖d‖² / r_R² (3 per sigma point)."""
+    """Least-squares residuals of the robust term, √(2 wᵢ W)/r_R · (dᵢ − d₀) (3 per sigma point; d₀ the
+    centre point's, the mean ball's, offset): ½‖·‖² = W · E‖d‖²/r_R² where the racket equalities hold
+    (d₀ = 0 there), and 0 for every x when Σ = 0 (module doc)."""
     d = offsets(x, p)
     scale = jnp.sqrt(2.0 * p.sigma.penalty * p.sigma.weights) / p.params.ball.racket_radius
-    return (scale[:, None] * d).reshape(-1)
+    return (scale[:, None] * (d - d[0])).reshape(-1)
 
 
 def hit_probability(expected: jax.Array, params: Params) -> jax.Array:

@@ -185,7 +185,8 @@ class PlannerConfig:
         Focused Player minimises its effort + W · E‖d‖²/r_R², E‖d‖² the expected squared racket–ball offset
         in the racket plane over the sigma points. Unused by mean-state plans.
       robust_iterations: iteration budget of a robust plan (its hitting time moves further from the
-        initial guess than the mean plan's: measured median ≈ 35 iterations against ≈ 10).
+        initial guess than the mean plan's: measured 20–35 iterations on average against 9–24 in the
+        [K18] Fig. 9a setting, docs/gradients.md#robust-plans).
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
         what the ball can tell apart.
