@@ -8,7 +8,7 @@ import scipy.io
 from typer.testing import CliRunner
 
 from ttjax.cli import app, register_commands
-from ttjax.data import example_trials_path, load_trials
+from ttjax.data import example_trials_path, load_trials, make_trials, save_trials
 from ttjax.params import load_params
 
 register_commands()
@@ -156,3 +156,23 @@ def test_a_wrong_frame_is_a_warning_before_the_fit(tmp_path):
     assert r.exit_code == 2 and lines[-1].startswith("error: --model")
     warning = next(line for line in lines if line.startswith("warning: "))
     assert "example_trials.csv: bounces (median of 5) at z = -0.590 m, 0.300 m above the table-top plane" in warning
+
+
+def test_a_table_frame_places_the_table_of_the_base_params(tmp_path):
+    """A frame given by its [table] (a table-centred lab frame, no height) maps the recorded table onto the
+    table of --params (here 0.15 m higher than the default): the loader is given that table, so the bounces
+    land on it and the geometry check is quiet. Stopped before the fit by a bad --model (nothing compiles)."""
+    example = load_trials(example_trials_path())
+    centre = np.array([0.0, -1.15 - 0.5 * 2.76, -0.91])  # the default table's top centre, where the example bounces
+    to_lab = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # lab x: towards the robot
+    lab = make_trials([tr.t for tr in example], [(tr.pos - centre) @ to_lab.T for tr in example], names=example.names)
+    data = save_trials(lab, tmp_path / "lab.csv")
+    frame = tmp_path / "frame.toml"
+    frame.write_text('[table]\ncenter = [0.0, 0.0, 0.0]\ntoward_robot = "x"\nup = "z"\n')
+    base = tmp_path / "base.toml"
+    base.write_text("[table]\nz = -0.76\n")
+    r = CliRunner().invoke(app, ["fit", str(data), "--frame", str(frame), "--params", str(base), "--model", "no"])
+    lines = r.output.splitlines()
+    assert r.exit_code == 2 and lines[-1].startswith("error: --model"), r.output
+    assert not [line for line in lines if line.startswith("warning: ")], r.output
+    assert "5 bounces at z = -0.740 m (table plane -0.740 m)" in r.output, r.output

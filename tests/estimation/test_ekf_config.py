@@ -7,6 +7,7 @@ import jax
 import numpy as np
 import pytest
 
+from ttjax.compilation import count_compilations
 from ttjax.estimation import ekf as F
 from ttjax.estimation.init_fit import init_mask
 from ttjax.estimation.synthetic import simulate_trials
@@ -66,15 +67,17 @@ def test_prediction_from_the_start_is_comparable_at_60_and_180_hz():
 
 
 def test_configs_are_data_one_compiled_filter(sixty):
-    """Different noise, gate, window and spin prior run through one compiled program."""
+    """Different noise, gate, window and spin prior run through one compiled program: no new trace of the
+    filter (``ttjax.compilation`` counts them from JAX's monitoring events)."""
     trials = sixty
     F.run_filter(trials, Params(), CONFIG)
-    before = F._run_batch._cache_size()
     other = dataclasses.replace(
         CONFIG, obs_noise=(0.004, 0.006, 0.005), gate=3.0, process_noise=0.3, init_window=0.15, spin_prior=(-50.0, 0, 0)
     )
-    res = F.run_filter(trials, Params(), other)
-    assert F._run_batch._cache_size() == before
+    with count_compilations() as seen:
+        res = F.run_filter(trials, Params(), other)
+    assert seen.traces_of(F.filter_batch) == 0, seen.traces
+    assert sum(seen.compiles.values()) == 0, seen.compiles  # not even a small eager program (the cut is on the host)
     base = F.run_filter(trials, Params(), CONFIG)
     assert not np.allclose(np.asarray(res.mean), np.asarray(base.mean))  # the settings took effect
 
@@ -87,3 +90,16 @@ def test_gate_matches_the_chi2_quantile():
     traced = jax.jit(F.gate_accepts)(nis, 2.0)  # the filter's path: the gate is data
     assert np.asarray(traced).tolist() == [True, False]
     assert np.asarray(F.gate_accepts(nis, 2.0)).tolist() == [True, False]  # a constant gate (the closed loop)
+
+
+def test_compilation_counter_sees_a_static_argument_retrace():
+    """The counter the test above relies on: a new static value traces (and compiles) the function again, a
+    new traced value does not."""
+    scale = jax.jit(lambda x, k: x * k, static_argnames="k")
+    scale(1.0, k=2)
+    with count_compilations() as seen:
+        scale(3.0, k=2)  # same program
+    assert seen.traces_of(scale) == 0
+    with count_compilations() as seen:
+        scale(3.0, k=5)  # a new static value: a new program
+    assert seen.traces_of(scale) == 1 and seen.compiles["jit(<lambda>)"] == 1, (seen.traces, seen.compiles)

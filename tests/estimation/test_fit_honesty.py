@@ -14,6 +14,7 @@ from ttjax.estimation.clustered import cluster_stderr, noise_per_axis
 from ttjax.estimation.filter_file import load_filter, load_spin_prior, save_filter
 from ttjax.estimation.parameters import LOWER, NAMES
 from ttjax.estimation.problem import FitConfig
+from ttjax.estimation.report import FitResult
 from ttjax.estimation.synthetic import simulate_trials
 from ttjax.estimation.validity import at_bound, withheld
 from ttjax.optim.least_squares import NormalBlocks
@@ -195,3 +196,39 @@ def test_fit_writes_noise_and_spin_for_the_filter(clean2mm):
     cfg = res.filter_config()
     assert cfg.obs_noise == pytest.approx(tuple(res.noise))
     assert cfg.spin_prior == pytest.approx(tuple(res.spin_prior()[0]))
+
+
+def test_outliers_count_recorded_samples_not_padding():
+    """fit.json's ``outliers`` (``FitResult.to_dict``): recorded samples with a robust weight below 0.1; the
+    padding of a shorter trial has weight 0 but is no sample (it was counted: 15–20 per trial on real data)."""
+    n, length = 2, 10
+    mask = np.ones((n, length), bool)
+    mask[1, 6:] = False  # trial 1: 6 samples and 4 of padding
+    weights = np.where(mask, 0.9, 0.0)
+    weights[0, 3] = 0.01  # one outlier in trial 0
+    res = FitResult(
+        params=Params(),
+        names=NAMES,
+        free=np.zeros(8, bool),
+        estimate=np.zeros(8),
+        stderr=np.full(8, np.nan),
+        base=np.zeros(8),
+        flags={},
+        correlation=np.zeros((8, 8)),
+        vif=np.full(8, np.nan),
+        state0=np.zeros((n, 6)),
+        spin=np.zeros((n, 3)),
+        fitted=np.zeros((n, length, 3)),
+        weights=weights,
+        rms=np.zeros(n),
+        sigma=0.005,
+        cost=0.0,
+        history=np.zeros(1),
+        strike=np.full(n, -1),
+        trial_status=np.zeros(n, int),
+        model="all",
+        n_obs=int(mask.sum()),
+        mask=mask,
+    )
+    assert res.to_dict()["trials"]["outliers"] == [1, 0]
+    assert res.outliers(threshold=0.95) == [10, 6]

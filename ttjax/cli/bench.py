@@ -132,15 +132,44 @@ def bench_fit(
     out: Path = _OUT,
     trials: int = typer.Option(100, help="Synthetic trials to fit."),
     data: Path | None = _FIT_DATA,
+    parts: str = typer.Option(
+        "synthetic,real,holdout,cli",
+        help="Comma-separated parts: synthetic (fit time, recovery), real (estimates vs [K18] Table A.3), holdout"
+        " (per session, K-fold held-out error at the own rate and --rates), cli (ttjax fit cold and cached).",
+    ),
+    folds: int = typer.Option(5, help="Folds of the held-out part (by trial)."),
+    rates: str = typer.Option(
+        "180", help="Comma-separated rates (Hz) the sessions are resampled to, besides their own."
+    ),
+    cli_trials: int = typer.Option(30, help="Recorded trials of the cli part (the first of the sessions)."),
+    seed: int = typer.Option(0, help="Seed of the folds."),
 ) -> None:
-    """Fit time for synthetic trials, recovery errors, real-data estimates vs [K18] Table A.3, held-out error."""
+    """Fit time for synthetic trials, recovery errors, real-data estimates vs [K18] Table A.3, per-session
+    held-out error (own rate and resampled), and the time of `ttjax fit` cold and with the compilation cache."""
+    from ttjax.bench.fit import PARTS
+
     at_least(trials, "--trials", 1)
+    at_least(folds, "--folds", 2)
+    at_least(cli_trials, "--cli-trials", 1)
     if data is not None and not data.is_dir():
         fail(f"--data: no folder {str(data)!r}")
+    chosen = tuple(choices(parts, "--parts", PARTS))
+    resampled = tuple(numbers(rates, "--rates"))
+    for r in resampled:
+        at_least(r, "--rates", 0, strict=True)
     configure_jax(True, cache=False)
     from ttjax.bench import fit
 
-    fit.run(out=out, n_trials=trials, data=data)
+    fit.run(
+        out=out,
+        n_trials=trials,
+        data=data,
+        parts=chosen,
+        folds=folds,
+        rates=resampled,
+        cli_trials=cli_trials,
+        seed=seed,
+    )
 
 
 @bench_app.command("table2")

@@ -85,7 +85,7 @@ def fit(
     configure_jax(True)
     from rich.console import Console
 
-    from ttjax.data import DataError, check_geometry, concat_trials, count_outliers, load_sessions
+    from ttjax.data import DataError, check_geometry, concat_trials, load_sessions
     from ttjax.params import Params, ParamsError, load_params, save_params
 
     console = Console()
@@ -98,7 +98,7 @@ def fit(
         base = load_params(params) if params is not None else Params()
         with console.status("loading trials"), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            sessions = load_sessions(data, frame=config, variables=variables)
+            sessions = load_sessions(data, frame=config, variables=variables, table=base.table)  # [table] frames
             trials = concat_trials(sessions)
     except (DataError, ParamsError) as e:
         error = e
@@ -176,7 +176,6 @@ def fit(
         record["dt_s"] = dt
     record["data"] = [str(p) for p in data]
     record["trial_names"] = list(trials.names)
-    record["trials"]["outliers"] = count_outliers(result.weights, trials.mask)  # recorded samples, not padding
     record["geometry"] = [r.to_dict() for r in geometry]
     if plots:
         with console.status("prediction error versus observed balls; plots"):

@@ -48,6 +48,7 @@ __all__ = [
     "init_state",
     "filter_step",
     "run_filter",
+    "filter_batch",
     "gate_accepts",
     "config_data",
     "obs_sigma",
@@ -294,7 +295,7 @@ def run_filter(trials, params: Params, config: FilterConfig = DEFAULT_CONFIG, *,
     and the result cut back.
 
     Args: trials; params; config; mask: (n, L) bool overriding ``trials.mask`` (e.g. to hide samples).
-    Returns: :class:`FilterResult` with arrays of shape (n, L, ...).
+    Returns: :class:`FilterResult` with (NumPy) arrays of shape (n, L, ...).
     """
     n, length = np.shape(trials.t)
     mask = trials.mask if mask is None else mask
@@ -302,12 +303,18 @@ def run_filter(trials, params: Params, config: FilterConfig = DEFAULT_CONFIG, *,
     params = jax.tree.map(jnp.asarray, params)
     n_init = init_count(t, m, config)
     config = config_data(config, jnp.asarray(pos).dtype)
-    res = _run_batch(jnp.asarray(t), jnp.asarray(pos), jnp.asarray(m), params, config, n_init)
-    return jax.tree.map(lambda a: a[:n, :length] if a.ndim >= 2 and a.shape[1] == t.shape[1] else a[:n], res)
+    res = filter_batch(jnp.asarray(t), jnp.asarray(pos), jnp.asarray(m), params, config, n_init)
+    # cut back on the host: eager slices of device arrays would compile a small program per shape
+    cut = lambda a: a[:n, :length] if a.ndim >= 2 and a.shape[1] == t.shape[1] else a[:n]
+    return jax.tree.map(lambda a: cut(np.asarray(a)), res)
 
 
 @functools.partial(jax.jit, static_argnames="n_init")
-def _run_batch(t, pos, mask, params, config, n_init):
+def filter_batch(t, pos, mask, params, config: FilterConfig, n_init: int) -> FilterResult:
+    """The compiled filter of :func:`run_filter` (use that): one trial's filter vmapped over padded trials (n, L),
+    ``config`` as data (``config_data``), the start window's static length ``n_init``. One program per padded
+    shape, ``n_init`` and static config field (``FilterConfig``'s meta fields); count its traces with
+    ``ttjax.compilation.count_compilations`` (``traces_of(filter_batch)``)."""
     return jax.vmap(lambda a, b, c: _run_one(a, b, c, params, config, n_init))(t, pos, mask)
 
 

@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ttjax.data.outliers import count_outliers
 from ttjax.estimation.clustered import cluster_stderr, noise_per_axis
 from ttjax.estimation.ekf import FilterConfig
 from ttjax.estimation.parameters import GLOBALS, MODELS, NAMES, PLAUSIBLE, VIF_LIMIT, with_globals
@@ -42,6 +43,7 @@ class FitResult(NamedTuple):
       noise: (3,) observation σ per axis (x, y, z) from the residuals (1.4826 · MAD), m; the EKF's ``obs_noise``.
       withheld: {name: reason} of the free globals that mean nothing (``ttjax.estimation.validity``): at a
         bound, at the rolling cap, unidentifiable; ``params`` keeps their base values.
+      mask: (n, L) bool, the recorded samples (False: padding of a shorter trial, weight 0 but no sample).
     """
 
     params: Params
@@ -68,6 +70,7 @@ class FitResult(NamedTuple):
     stderr_cluster: np.ndarray | None = None
     noise: np.ndarray | None = None
     withheld: dict[str, str] | None = None
+    mask: np.ndarray | None = None
 
     def spin_prior(self) -> tuple[np.ndarray, float]:
         """The fitted trials' typical spin: per-axis median ω (3,) rad/s and a robust spread (the largest
@@ -89,6 +92,13 @@ class FitResult(NamedTuple):
         noise = self.noise if self.noise is not None and np.all(np.isfinite(self.noise)) else None
         obs = float(self.sigma) if noise is None else tuple(float(max(v, 1e-4)) for v in noise)
         return dataclasses.replace(config, spin_prior=spin, spin_prior_std=std, obs_noise=obs)
+
+    def outliers(self, threshold: float = 0.1) -> list[int]:
+        """Per trial, the recorded samples whose robust weight is below ``threshold`` (``count_outliers``):
+        padding has weight 0 but is no sample, so it is not counted (all samples count where ``mask`` is
+        None)."""
+        mask = np.ones(np.shape(self.weights), bool) if self.mask is None else self.mask
+        return count_outliers(self.weights, mask, threshold)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON summary (no arrays of per-sample size)."""
@@ -129,7 +139,7 @@ class FitResult(NamedTuple):
                 "spin_rad_s": self.spin.tolist(),
                 "strike_index": [int(s) for s in self.strike],
                 "status": [int(s) for s in self.trial_status],
-                "outliers": [int(c) for c in np.sum(self.weights < 0.1, axis=1)],
+                "outliers": self.outliers(),
             },
             "noise_m": None if self.noise is None else [float(v) for v in self.noise],
             "spin_prior": {"mean_rad_s": self.spin_prior()[0].tolist(), "std_rad_s": self.spin_prior()[1]},
@@ -202,6 +212,7 @@ def build_result(
         stderr_cluster=stderr_cluster,
         noise=noise,
         withheld=kept,
+        mask=mask_n,
     )
 
 

@@ -70,7 +70,8 @@ class DirectModel:
 
     def __call__(self, z, theta, pos, data, params: Params):
         """Residuals e (L, 3) of the model positions against ``pos`` (L, 3) and their Jacobian (L, 3, 17)
-        w.r.t. (b₀, ḃ₀, ω, θ); ``data`` = (t (L,), ``RacketSample`` of the trial)."""
+        w.r.t. (b₀, ḃ₀, ω, θ); ``data`` = (t (L,), ``RacketSample`` of the trial, or None where no trial of
+        the batch strikes)."""
         t, racket = data
         build = lambda pv: (pv[:3], with_globals(params, pv[3:]))
         xs, jac = trajectory_jac(
@@ -144,6 +145,8 @@ def fit_direct(trials, names: Sequence[str], *, model: str, params: Params | Non
     t, pos, mask, rpos, rvel, rn, window = pad_batch(trials.t, trials.pos, trials.mask, rpos, rvel, rn, window)
     window = window.astype(bool) & (np.arange(t.shape[1]) < length)
     racket = RacketSample(jnp.asarray(rpos), jnp.asarray(rvel), jnp.asarray(rn), jnp.asarray(window))
+    if not window.any():  # no strike anywhere: the model without the racket's in-step contact (a third less work)
+        racket = None
     jparams = jax.tree.map(lambda a: jnp.asarray(a, jnp.asarray(pos).dtype), params)
     base = np.array([float(get(params, n)) for n in NAMES])
     t, pos, mask = jnp.asarray(t), jnp.asarray(pos), jnp.asarray(mask)

@@ -17,8 +17,12 @@ See docs/estimation.md#reported.
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import numpy as np
 
+from ttjax.data.batching import bucket
 from ttjax.estimation.parameters import LOWER, MODELS, NAMES, PLAUSIBLE, UPPER
 
 __all__ = [
@@ -63,17 +67,15 @@ def rolling_share(state0, spin, durations, params, margin: float = 0.0) -> tuple
     before the end of their recorded ``durations`` (n,) s (so that the rebound is observed), and at how many
     of those bounces the rebound rolls (α at the 2/5 cap), flown from the fitted (b₀, ḃ₀) ``state0`` (n, 6)
     and ``spin`` (n, 3) with ``params``."""
-    import jax.numpy as jnp
-
     from ttjax.physics.ball import ROLLING_CAP
-    from ttjax.physics.predict import predict
 
     horizon = float(np.ceil(max(float(np.max(durations, initial=0.0)), 0.05) / 0.05) * 0.05)
-    s0 = jnp.asarray(state0)
-    pred = predict(s0[:, :3], s0[:, 3:], jnp.asarray(spin), params, dt=0.005, horizon=horizon, integrator="rk4")
-    pred_events = pred.table
-    vel, w = np.asarray(pred_events.vel), np.asarray(spin)
-    bounce = np.asarray(pred.bounced) & (np.asarray(pred_events.time) <= np.asarray(durations) - margin)
+    n = len(state0)
+    # padded to a bucketed size (repeating the first trial): one program for similar numbers of trials
+    pad = lambda a: np.concatenate([a, np.repeat(a[:1], bucket(n, 8, False) - n, axis=0)])
+    pred_events, bounced = _table_events(pad(np.asarray(state0)), pad(np.asarray(spin)), params, horizon)
+    vel, w = np.asarray(pred_events.vel)[:n], np.asarray(spin)
+    bounce = np.asarray(bounced)[:n] & (np.asarray(pred_events.time)[:n] <= np.asarray(durations) - margin)
     r = float(params.ball.ball_radius)
     slip = np.hypot(vel[:, 0] - r * w[:, 1], vel[:, 1] + r * w[:, 0])
     mu, eps = float(params.ball.table_friction), float(params.ball.table_restitution)
@@ -114,3 +116,15 @@ def withheld(
             f"the bounce rolls (α at the 2/5 cap) in {n_roll} of {n_bounce} bounces: the rebound does not depend on μ_t"
         )
     return out
+
+
+@functools.partial(jax.jit, static_argnames="horizon")
+def _table_events(state0, spin, params, horizon: float):
+    """The first table-top crossing of each fitted flight (RK4 at 5 ms, table events only) and whether it is
+    a bounce; jitted with ``params`` as data, so every fit (each fold, each resample) reuses one program."""
+    from ttjax.physics.predict import predict
+
+    pred = predict(
+        state0[:, :3], state0[:, 3:], spin, params, dt=0.005, horizon=horizon, integrator="rk4", events="table"
+    )
+    return pred.table, pred.bounced
