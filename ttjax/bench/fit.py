@@ -101,6 +101,7 @@ def holdout_sessions(rows: list, files, *, folds: int, rates, seed: int) -> list
                 "seed": seed,
                 "fitted_mean_m": held["fitted_m"],
                 "base_mean_m": held["base_m"],
+                "fitted_params_default_filter_mean_m": held["fitted_params_m"],
                 "fitted_median_m": float(np.median(fitted)),
                 "base_median_m": float(np.median(base)),
                 "reduction": 1.0 - held["fitted_m"] / held["base_m"],
@@ -116,7 +117,8 @@ def holdout_sessions(rows: list, files, *, folds: int, rates, seed: int) -> list
                     f"default {100 * case['base_mean_m']:.2f}",
                     100 * case["fitted_mean_m"],
                     "",
-                    f"{-100 * case['reduction']:+.0f} %, {case['trials_better']}/{case['n_trials']} trials better",
+                    f"{-100 * case['reduction']:+.0f} %, {case['trials_better']}/{case['n_trials']} trials better;"
+                    f" fitted params, default filter {100 * case['fitted_params_default_filter_mean_m']:.2f}",
                 ]
             )
     return out

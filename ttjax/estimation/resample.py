@@ -42,8 +42,9 @@ def holdout(trials, folds: int = 5, *, seed: int = 0, params: Params | None = No
     parameters, noise and spin prior fitted on the other groups, against the base ``params`` with the default
     filter (``FitConfig().init``).
 
-    Returns {"fitted_m", "base_m": mean errors over all held-out trials, m; "fitted_per_trial_m",
-    "base_per_trial_m": (n,); "folds", "seed"}.
+    Returns {"fitted_m", "base_m": mean errors over all held-out trials, m; "fitted_params_m": the same with
+    the fitted parameters but the default filter (without the fitted noise and spin prior: what the prior
+    adds); "fitted_per_trial_m", "fitted_params_per_trial_m", "base_per_trial_m": (n,); "folds", "seed"}.
     """
     n = trials.n_trials
     folds = int(min(max(folds, 2), n))
@@ -51,7 +52,7 @@ def holdout(trials, folds: int = 5, *, seed: int = 0, params: Params | None = No
     group = np.random.default_rng(seed).permutation(np.arange(n) % folds)
     cfg = (fit_kwargs.get("config") or FitConfig()).init
     k = start_samples(trials, cfg)
-    fitted, base = np.zeros(n), predict_rest(trials, base_params, k, cfg)
+    fitted, fitted_params, base = np.zeros(n), np.zeros(n), predict_rest(trials, base_params, k, cfg)
     mask = np.asarray(trials.mask, bool)
     for g in range(folds):
         test = group == g
@@ -59,10 +60,13 @@ def holdout(trials, folds: int = 5, *, seed: int = 0, params: Params | None = No
         res = fit(train, params=base_params, **fit_kwargs)
         err = predict_rest(trials, res.params, k, res.filter_config(cfg))
         fitted[test] = err[test]
+        fitted_params[test] = predict_rest(trials, res.params, k, cfg)[test]
     return {
         "fitted_m": float(np.mean(fitted)),
         "base_m": float(np.mean(base)),
+        "fitted_params_m": float(np.mean(fitted_params)),
         "fitted_per_trial_m": fitted.tolist(),
+        "fitted_params_per_trial_m": fitted_params.tolist(),
         "base_per_trial_m": base.tolist(),
         "folds": folds,
         "seed": seed,
