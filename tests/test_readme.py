@@ -135,7 +135,7 @@ def check_cli(words: list[str], group) -> None:
 def test_readme_cli_commands_exist():
     import typer
 
-    from ttjax.cli import app, bench, fit, plan, render, sweep  # noqa: F401  (the submodules register the commands)
+    from ttjax.cli import app, bench, fit, plan, render, sweep, tune  # noqa: F401  (the submodules register the commands)
 
     group = typer.main.get_command(app)
     commands = cli_commands(README.read_text())
