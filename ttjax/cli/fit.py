@@ -158,7 +158,8 @@ def fit(
             held = held_out(trials, holdout, seed=seed, **fit_kwargs)
         console.print(
             f"held-out ({holdout} folds by trial): mean error predicting each trial from its 0.2 s start"
-            f" {held['fitted_m'] * 100:.2f} cm fitted vs {held['base_m'] * 100:.2f} cm base",
+            f" {held['fitted_m'] * 100:.2f} cm fitted vs {held['base_m'] * 100:.2f} cm base (fitted parameters"
+            f" with the default filter, without the fitted noise and spin prior: {held['fitted_params_m'] * 100:.2f} cm)",
             highlight=False,
         )
 
