@@ -97,6 +97,7 @@ def prepare(
         face=face,
         weights=jnp.ones(7, dtype),
         params=params,
+        margins=jnp.asarray(config.defensive_margins, dtype),
     )
     lo, hi = strikemod.bounds(problem)
     return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)

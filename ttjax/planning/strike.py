@@ -55,6 +55,8 @@ class StrikeProblem(NamedTuple):
       face: racket face used, ±1.
       weights: per-joint effort weights R (7,).
       params: the setup.
+      margins: the Defensive Player's task margins (3,), m: from the court's side and far edges, behind the
+        net line, and above the net's top (``PlannerConfig.defensive_margins``); None: the defaults.
     """
 
     q0: jax.Array
@@ -68,6 +70,7 @@ class StrikeProblem(NamedTuple):
     face: jax.Array
     weights: jax.Array
     params: Params
+    margins: jax.Array | None = None
 
 
 def split(x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

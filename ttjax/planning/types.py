@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -175,6 +176,10 @@ class PlannerConfig:
         84 µs against 245 µs exact but needs twice the iterations (median 37 vs 19), so exact is its default;
         the Defensive Player's exact Hessian differentiates the return flight twice (≈ 5 ms an iteration
         against ≈ 0.8 ms), so structured is its default.
+      defensive_landing_margin, defensive_net_line_margin, defensive_net_clearance: the Defensive Player's
+        task margins, m ([K18] (44–49); docs/players.md#defensive-player): its landing set is the opponent's
+        court ``defensive_landing_margin`` inside the side and far edges and ``defensive_net_line_margin``
+        behind the net line, its net set starts ``defensive_net_clearance`` above the net's top (+ r_B).
       lanes, lane_steps: a batch of more balls than ``lanes`` is solved in ``lanes`` refilled lanes,
         ``lane_steps`` iterations per round (``ttjax.optim.batch.solve_many``): the batch then costs about the
         sum of its balls' iterations instead of its slowest ball's times the batch size. None: a quarter of
@@ -200,10 +205,22 @@ class PlannerConfig:
     defensive_iterations: int = 150
     focused_hessian: str = "exact"
     defensive_hessian: str = "structured"
+    defensive_landing_margin: float = 0.2
+    defensive_net_line_margin: float = 0.45
+    defensive_net_clearance: float = 0.15
     lanes: int | None = None
     lane_steps: int = 8
 
+    @property
+    def defensive_margins(self) -> tuple[float, float, float]:
+        """(side and far edges, net line, net clearance) of the Defensive Player, m (``StrikeProblem.margins``)."""
+        return (self.defensive_landing_margin, self.defensive_net_line_margin, self.defensive_net_clearance)
+
     def __post_init__(self):
+        for name in ("defensive_landing_margin", "defensive_net_line_margin", "defensive_net_clearance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value < math.inf:
+                raise ValueError(f"{name}: expected a finite distance >= 0 m, got {value!r}")
         lanes_ok = self.lanes is None or (isinstance(self.lanes, int) and not isinstance(self.lanes, bool))
         if not lanes_ok or (self.lanes is not None and self.lanes < 1):
             raise ValueError(f"lanes: expected None or a positive int, got {self.lanes!r}")

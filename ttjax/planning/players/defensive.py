@@ -27,15 +27,14 @@ import jax.numpy as jnp
 from ttjax.physics import ball as ballmod
 from ttjax.physics import predict as predictmod
 from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints
+from ttjax.planning.types import PlannerConfig
 
-__all__ = ["objective", "residuals", "equalities", "inequalities", "ALPHA_HIT", "ALPHA_LAND"]
+__all__ = ["objective", "residuals", "equalities", "inequalities", "margins", "ALPHA_HIT", "ALPHA_LAND", "DEFAULT_MARGINS"]
 
 ALPHA_HIT = 10.0
 ALPHA_LAND = 10.0
-LANDING_MARGIN = 0.2
-"""Distance kept from the court's edges and the net line, m."""
-NET_MARGIN = 0.05
-"""Clearance kept above the net's top, m."""
+DEFAULT_MARGINS = PlannerConfig().defensive_margins
+"""(side and far edges, net line, net clearance), m: the margins of a ``StrikeProblem`` without its own."""
 TASK_SCALE = 0.2
 """Scale of the landing and net constraints (m → solver units). The landing point moves ≈ 5 m per radian
 of racket normal, so unscaled these constraints' gradients are ≈ 5× the racket's and every change of their
@@ -73,11 +72,19 @@ def _return(x: jax.Array, p: StrikeProblem) -> _Return:
     return _Return(r[:2], r[2], r[3], r[4], r[5])
 
 
-def _landing_box(p: StrikeProblem, dtype, margin: float = LANDING_MARGIN):
+def margins(p: StrikeProblem, dtype) -> jax.Array:
+    """The problem's task margins (side and far edges, net line, net clearance) (3,), m: ``p.margins``, or
+    ``DEFAULT_MARGINS`` where the problem carries none."""
+    return jnp.asarray(DEFAULT_MARGINS if p.margins is None else p.margins, dtype)
+
+
+def _landing_box(p: StrikeProblem, dtype, edge=0.0, net_line=0.0):
+    """The landing set (47–49): the opponent's court, ``edge`` inside its side and far edges and ``net_line``
+    behind the net line, as (lo, hi) corners of (x, y), m."""
     t = p.params.table
-    half = 0.5 * t.width - margin
-    lo = jnp.array([t.x_center - half, t.y_far + margin], dtype)
-    hi = jnp.array([t.x_center + half, t.y_net - margin], dtype)
+    half = 0.5 * t.width - edge
+    lo = jnp.stack([t.x_center - half, t.y_far + edge]).astype(dtype)
+    hi = jnp.stack([t.x_center + half, t.y_net - net_line]).astype(dtype)
     return lo, hi
 
 
@@ -100,7 +107,7 @@ def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
     the solutions lie, on the margin's boundary.
     """
     rf = _return(x, p)
-    lo, hi = _landing_box(p, x.dtype, margin=0.0)
+    lo, hi = _landing_box(p, x.dtype)
     land = rf.land
     outside = jnp.maximum(lo - land, 0.0) + jnp.maximum(land - hi, 0.0)  # one side at most is non-zero
     return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(x, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
@@ -115,7 +122,8 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
     rf = _return(x, p)
     t = p.params.table
-    lo, hi = _landing_box(p, x.dtype)
+    edge, net_line, clearance = margins(p, x.dtype)
+    lo, hi = _landing_box(p, x.dtype, edge, net_line)
     land = rf.land
     net_z = rf.net_z - t.z
     r = p.params.ball.ball_radius
@@ -125,7 +133,7 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
             land - hi,
             jnp.stack(
                 [
-                    t.net_height + r + NET_MARGIN - net_z,  # above the net (44–45)
+                    t.net_height + r + clearance - net_z,  # above the net (44–45)
                     net_z - t.wall_height,  # below the wall (46)
                     rf.net_time - rf.land_time + 0.02,  # crosses the net before it lands
                     0.5 - rf.landed,  # lands within the horizon at all
