@@ -107,14 +107,50 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
     assert int(again.status[1]) == PlanStatus.INVALID_BALL
 
 
-def test_defensive_plan_lands_on_the_opponents_court():
+@pytest.fixture(scope="module")
+def defensive_batch():
+    """Defensive plans of four balls (the left gun's and a centre ball, twice) and their verification."""
     pos = jnp.stack([BALL_A[0], BALL_B[0], BALL_A[0], BALL_B[0]])
     vel = jnp.stack([BALL_A[1], BALL_B[1], BALL_A[1], BALL_B[1]])
     pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
+    return pl, verify_plan(pl, pos, vel, None, P)
+
+
+def test_defensive_plan_lands_on_the_opponents_court(defensive_batch):
+    pl, check = defensive_batch
     assert bool(jnp.all(pl.ok)), pl.status
-    check = verify_plan(pl, pos, vel, None, P)
     assert bool(jnp.all(check.outcome == Outcome.RETURNED)), check.outcome
     assert bool(jnp.all(ball.court_side(check.landing, P.table) == -1))
+
+
+ROBUST_NET_LINE = 0.4
+"""How far behind the net line a Defensive return must land to survive the estimate's error, m: in [K18]
+Fig. 9b (unknown topspin, 50 Hz corrections) the returns of plans landing 0.2 m behind it came back up to
+0.26 m shorter in 9 of 10 balls (README, "Why the Defensive Player's corrections")."""
+ROBUST_NET_CLEARANCE = 0.1
+"""Clearance above the net's top (+ r_B) a Defensive return must keep, m (4 of 48 Fig. 9b returns at 0.05 m met it)."""
+
+
+def test_defensive_returns_keep_a_robust_distance_from_the_net(defensive_batch):
+    """[K18] (44–49) with ``PlannerConfig``'s margins: the verified return lands ``ROBUST_NET_LINE`` behind the
+    net line and crosses ``ROBUST_NET_CLEARANCE`` above the net, not on the constraints' old 0.2 m / 0.05 m."""
+    pl, check = defensive_batch
+    returned = np.asarray(check.outcome) == Outcome.RETURNED
+    assert returned.all(), check.outcome
+    behind = P.table.y_net - np.asarray(check.landing)[:, 1]
+    clearance = np.asarray(check.net_height) - P.table.net_height - P.ball.ball_radius
+    assert behind.min() >= ROBUST_NET_LINE, behind
+    assert clearance.min() >= ROBUST_NET_CLEARANCE, clearance
+    # and the configured margins themselves, within the few mm by which the executed contact (2 ms ticks)
+    # moves the landing from the planned one
+    cfg = PlannerConfig()
+    assert behind.min() >= cfg.defensive_net_line_margin - 0.02, behind
+    assert clearance.min() >= cfg.defensive_net_clearance - 0.02, clearance
+
+
+def test_defensive_margins_are_validated():
+    with pytest.raises(ValueError, match="defensive_net_line_margin: expected a finite distance >= 0 m, got -0.1"):
+        PlannerConfig(defensive_net_line_margin=-0.1)
 
 
 def test_bad_arguments_raise_named_errors():

@@ -206,7 +206,7 @@ class PlannerConfig:
     focused_hessian: str = "exact"
     defensive_hessian: str = "structured"
     defensive_landing_margin: float = 0.2
-    defensive_net_line_margin: float = 0.45
+    defensive_net_line_margin: float = 0.6
     defensive_net_clearance: float = 0.15
     lanes: int | None = None
     lane_steps: int = 8
