@@ -4,8 +4,16 @@ There are no equality constraints on the racket's velocity and normal: the outgo
 racket state through the contact model (16) and its return flight, and only has to
 
 * be hit: the ball touches the racket face at T (hitting set (42));
-* cross the net above it and below the wall z_wall (net set (44–46));
-* land on the opponent's court, ``landing_margin`` inside its edges (landing set (47–49)).
+* cross the net above it and below the wall z_wall (net set (44–46)), ``net clearance`` above its top;
+* land on the opponent's court (landing set (47–49)), a margin inside its side and far edges and a larger one
+  behind the net line.
+
+The margins are data (``StrikeProblem.margins``, from ``PlannerConfig.defensive_margins``: 0.2 m from the
+edges, 0.6 m behind the net line, 0.15 m above the net). The least-effort return is a short ball just over
+the net, so the optimum sits on the net-line and clearance constraints; with [K18] Fig. 9b's unknown topspin
+seen through the EKF, returns planned 0.2 m behind the net line and 0.05 m above it came back up to 0.5 m
+shorter (15 of 48 hit balls short or into the net), and 0.6 m / 0.15 m keep them in the court (README,
+"Why the Defensive Player's corrections returned fewer balls"; docs/players.md#defensive-player).
 
 minimise ∫₀ᵀ q̈ᵀRq̈ dt + ∫ return + α_hit φ_hit + α_land φ_land     (55, 50)
 
@@ -29,7 +37,16 @@ from ttjax.physics import predict as predictmod
 from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints
 from ttjax.planning.types import PlannerConfig
 
-__all__ = ["objective", "residuals", "equalities", "inequalities", "margins", "ALPHA_HIT", "ALPHA_LAND", "DEFAULT_MARGINS"]
+__all__ = [
+    "objective",
+    "residuals",
+    "equalities",
+    "inequalities",
+    "margins",
+    "ALPHA_HIT",
+    "ALPHA_LAND",
+    "DEFAULT_MARGINS",
+]
 
 ALPHA_HIT = 10.0
 ALPHA_LAND = 10.0
