@@ -123,12 +123,13 @@ def test_defensive_plan_lands_on_the_opponents_court(defensive_batch):
     assert bool(jnp.all(ball.court_side(check.landing, P.table) == -1))
 
 
-ROBUST_NET_LINE = 0.4
-"""How far behind the net line a Defensive return must land to survive the estimate's error, m: in [K18]
-Fig. 9b (unknown topspin, 50 Hz corrections) the returns of plans landing 0.2 m behind it came back up to
-0.26 m shorter in 9 of 10 balls (README, "Why the Defensive Player's corrections")."""
+ROBUST_NET_LINE = 0.45
+"""How far behind the net line a Defensive return must land, m: the 0.2 m kept from the court's other edges
+plus the 0.26 m by which 9 of 10 hit balls of [K18] Fig. 9b (unknown topspin through the EKF, 50 Hz
+corrections) came back shorter than planned (README, "Why the Defensive Player's corrections")."""
 ROBUST_NET_CLEARANCE = 0.1
-"""Clearance above the net's top (+ r_B) a Defensive return must keep, m (4 of 48 Fig. 9b returns at 0.05 m met it)."""
+"""Clearance above the net's top (+ r_B) a Defensive return must keep, m: at 0.05 m, 4 of 48 hit balls of
+Fig. 9b met the net."""
 
 
 def test_defensive_returns_keep_a_robust_distance_from_the_net(defensive_batch):
