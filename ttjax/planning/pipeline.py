@@ -121,6 +121,7 @@ def prepare(
         face=face,
         weights=jnp.ones(7, dtype),
         params=params,
+        margins=jnp.asarray(config.defensive_margins, dtype),
     )
     if cov is not None:
         cov = jnp.asarray(cov, dtype)

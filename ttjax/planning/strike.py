@@ -57,6 +57,8 @@ class StrikeProblem(NamedTuple):
       params: the setup.
       sigma: the sigma points' predicted paths of a robust plan (``ttjax.planning.robust.SigmaPaths``), or
         None (the mean-state plan).
+      margins: the Defensive Player's task margins (3,), m: from the court's side and far edges, behind the
+        net line, and above the net's top (``PlannerConfig.defensive_margins``); None: the defaults.
     """
 
     q0: jax.Array
@@ -71,6 +73,7 @@ class StrikeProblem(NamedTuple):
     weights: jax.Array
     params: Params
     sigma: object = None
+    margins: jax.Array | None = None
 
 
 def split(x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
