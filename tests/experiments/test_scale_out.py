@@ -75,6 +75,7 @@ def _timing(out: Path) -> dict:
     return json.loads((out / "manifest.json").read_text())["timing"]
 
 
+@pytest.mark.slow  # a subprocess compiles the loop for 1 and for 4 devices (≈ 45–60 s on 2 cores)
 def test_four_devices_give_the_one_device_results_trial_by_trial(runs):
     one, four = read_results(runs["one"]), read_results(runs["four"])
     _same_rows(one, four)
@@ -162,6 +163,7 @@ def _ray_sweep(cfg, out, task, stop_after=None):
         mp.undo()
 
 
+@pytest.mark.slow  # a subprocess compiles the loop for 1 and for 4 devices (≈ 45–60 s on 2 cores)
 def test_ray_sweep_with_a_killed_task_gives_the_plain_results(ray_cluster, runs, tmp_path):
     calls = tmp_path / "calls"
     calls.mkdir()
@@ -173,6 +175,7 @@ def test_ray_sweep_with_a_killed_task_gives_the_plain_results(ray_cluster, runs,
     assert set(_timing(out)) == {"0", "1"} and {v["device"] for v in _timing(out).values()} == {"cpu:0"}
 
 
+@pytest.mark.slow  # a subprocess compiles the loop for 1 and for 4 devices (≈ 45–60 s on 2 cores)
 def test_restarted_ray_sweep_simulates_nothing_twice(ray_cluster, runs, tmp_path):
     calls = tmp_path / "calls"
     calls.mkdir()
