@@ -42,7 +42,8 @@ class Compilations:
         """How often ``fn`` (a ``jax.jit`` function, or a plain one traced inside another) was traced."""
         return self.traces[getattr(fn, "__name__", str(fn))]
 
-    def _record(self, event: str, seconds: float, **kwargs) -> None:
+    def record(self, event: str, seconds: float, **kwargs) -> None:
+        """The listener of JAX's duration events: count a trace, lowering or compile of ``kwargs["fun_name"]``."""
         name = str(kwargs.get("fun_name", "?"))
         for key, stage, counter in (
             (_TRACE, "trace", self.traces),
@@ -64,8 +65,8 @@ def count_compilations() -> Iterator[Compilations]:
 
     Counts every thread of the process (run nothing else meanwhile to attribute them)."""
     seen = Compilations()
-    jax.monitoring.register_event_duration_secs_listener(seen._record)
+    jax.monitoring.register_event_duration_secs_listener(seen.record)
     try:
         yield seen
     finally:
-        jax.monitoring.unregister_event_duration_listener(seen._record)
+        jax.monitoring.unregister_event_duration_listener(seen.record)

@@ -54,7 +54,7 @@ def test_saved_library_round_trips(tmp_path):
     path = warmstart.save_library(lib, tmp_path / "lib.npz")
     back = warmstart.load_library(path)
     assert back.player == "focused" and back.meta == {"gun": "left"}
-    for name in warmstart._ARRAYS:
+    for name in warmstart.LIBRARY_ARRAYS:
         np.testing.assert_array_equal(np.asarray(getattr(back, name)), np.asarray(getattr(lib, name)))
 
 

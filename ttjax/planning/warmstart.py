@@ -32,7 +32,7 @@ import numpy as np
 from ttjax.params import Params
 from ttjax.planning.types import Plan, PlanStatus
 
-__all__ = ["Library", "from_plans", "build_library", "save_library", "load_library", "knn", "knn_init"]
+__all__ = ["Library", "LIBRARY_ARRAYS", "from_plans", "build_library", "save_library", "load_library", "knn", "knn_init"]
 
 
 class Library(NamedTuple):
@@ -65,7 +65,8 @@ def _usable(status):
     return (status == PlanStatus.CONVERGED) | (status == PlanStatus.MAX_ITERATIONS)
 
 
-_ARRAYS = ("ball_pos", "ball_vel", "q_f", "qd_f", "T", "face", "status", "iterations", "mean", "scale")
+LIBRARY_ARRAYS = ("ball_pos", "ball_vel", "q_f", "qd_f", "T", "face", "status", "iterations", "mean", "scale")
+"""The arrays of a saved library (`save_library` writes them, `load_library` reads them)."""
 
 
 def _key_stats(pos: np.ndarray, vel: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +140,7 @@ def build_library(
 def save_library(lib: Library, path: str | Path) -> Path:
     """Write a library to an NPZ file (arrays plus player and meta as JSON)."""
     path = Path(path)
-    arrays = {name: np.asarray(getattr(lib, name)) for name in _ARRAYS}
+    arrays = {name: np.asarray(getattr(lib, name)) for name in LIBRARY_ARRAYS}
     header = json.dumps({"player": lib.player, "meta": lib.meta})
     np.savez(path, header=np.asarray(header), **arrays)
     return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
@@ -149,7 +150,7 @@ def load_library(path: str | Path) -> Library:
     """Read a library written by ``save_library``."""
     with np.load(Path(path), allow_pickle=False) as data:
         header = json.loads(str(data["header"]))
-        arrays = {name: jnp.asarray(data[name]) for name in _ARRAYS}
+        arrays = {name: jnp.asarray(data[name]) for name in LIBRARY_ARRAYS}
     return Library(**arrays, player=header["player"], meta=header["meta"])
 
 
