@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from ttjax import cli
 from ttjax.cli import app, register_commands
-from ttjax.cli.plan import agreement_note, plan_summary
+from ttjax.cli.plan import agreement_note, exit_code, plan_summary
 
 register_commands()
 
@@ -88,6 +88,32 @@ def test_bad_option_is_one_named_line_and_exit_2(argv, named, monkeypatch):
     assert r.exception is None or isinstance(r.exception, SystemExit)
 
 
+PARSE_ERRORS = [
+    # (argv, the command path and the text the one line must contain): Typer's own parsing, before any command
+    (["plan", "--t-land", "abc"], "ttjax plan: Invalid value for '--t-land'"),
+    (["plan", "--nope"], "ttjax plan: No such option: --nope"),
+    (["sweep", "--trials", "x"], "ttjax sweep: Invalid value for '--trials'"),
+    (["bench", "plan", "--batches"], "ttjax bench plan: Option '--batches' requires an argument"),
+    (["bench", "nope"], "ttjax bench: No such command 'nope'"),
+    (["fit"], "ttjax fit: Missing argument"),
+]
+
+
+@pytest.mark.parametrize("argv, named", PARSE_ERRORS)
+def test_parse_error_is_one_line_naming_command_and_option(argv, named, capsys):
+    assert cli.run(argv) == 2
+    out, err = capsys.readouterr()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert lines == [lines[0]] and lines[0].startswith(f"error: {named}"), err
+    assert lines[0].endswith(f"({named.split(':')[0]} --help)") and out == ""
+
+
+def test_run_returns_the_command_status(capsys):
+    assert cli.run(["--help"]) == 0 and "Usage" in capsys.readouterr().out
+    assert cli.run(["plan", "--player", "smash"]) == 2  # the command's own check (fail), not Typer's
+    assert capsys.readouterr().err.strip() == "error: --player: unknown 'smash' (expected focused, defensive or vhp)"
+
+
 def test_cache_folder_and_switch(monkeypatch, tmp_path):
     monkeypatch.setenv(cli.CACHE_DIR_ENV, str(tmp_path / "c"))
     assert cli.cache_dir() == tmp_path / "c"
@@ -152,6 +178,7 @@ def test_failed_plan_prints_status_and_reason_only_as_valid_json():
     assert "0.003 > 0.0001 after 150 iterations" in out["reason"]
     assert "q_f" not in out and "cost" not in out and "executed_outcome" not in out
     assert "no strike is executed" in out["note"] and "Infinity" not in text
+    assert exit_code(out) == 1
 
 
 def test_usable_plan_reports_execution_and_explains_a_disagreement():
@@ -165,5 +192,6 @@ def test_usable_plan_reports_execution_and_explains_a_disagreement():
     assert out["solver_status"] == "converged" and out["executed_outcome"] == "missed"
     assert out["racket_offset"] is None and len(out["q_f"]) == 7
     assert "kinematic execution is missed" in out["note"]
+    assert exit_code(out) == 0  # a usable plan: the disagreement is reported, not an error
     assert agreement_note(True, "converged", "returned") is None
     assert "not certified" in agreement_note(True, "max_iterations", "returned")

@@ -424,19 +424,51 @@ def test_rejects_batched_x0():
         solve(lambda x, a: jnp.sum(x**2), jnp.zeros((3, 2)))
 
 
+SMALL_KW = dict(
+    eq=lambda x, a: jnp.array([x[0] + x[1] - 1.0]),
+    ineq=lambda x, a: jnp.array([0.2 - x[0], x[1] ** 2 - 4.0]),
+    config=SolverConfig(max_iterations=30),
+)
+SMALL_X0, SMALL_TARGET = jnp.array([0.5, 0.5]), jnp.array([1.0, 2.0])
+
+
+def small_objective(x, a):
+    return jnp.sum((x - a) ** 2)
+
+
+@functools.cache
+def small_cold() -> Solution:
+    """A small problem solved from scratch (shared by the tests below: one compile)."""
+    return solve(small_objective, SMALL_X0, SMALL_TARGET, **SMALL_KW)
+
+
 def test_zero_multipliers_with_zero_penalty_are_a_cold_start():
     """Zero λ, μ and ρ = 0 start exactly where no multipliers do (ρ is raised to ``penalty``): the planners
     pass them for a cold batch so that cold and warm starts share one compiled solve."""
-    kw = dict(
-        eq=lambda x, a: jnp.array([x[0] + x[1] - 1.0]),
-        ineq=lambda x, a: jnp.array([0.2 - x[0], x[1] ** 2 - 4.0]),
-        config=SolverConfig(max_iterations=30),
+    cold = small_cold()
+    zero = solve(
+        small_objective,
+        SMALL_X0,
+        SMALL_TARGET,
+        multipliers=Multipliers(jnp.zeros(1), jnp.zeros(2), jnp.zeros(())),
+        **SMALL_KW,
     )
-    f = lambda x, a: jnp.sum((x - a) ** 2)
-    x0, target = jnp.array([0.5, 0.5]), jnp.array([1.0, 2.0])
-    cold = solve(f, x0, target, **kw)
-    zero = solve(f, x0, target, multipliers=Multipliers(jnp.zeros(1), jnp.zeros(2), jnp.zeros(())), **kw)
     assert int(cold.status) == Status.CONVERGED and int(cold.iterations) > 3
     np.testing.assert_allclose(cold.x, [0.2, 0.8], atol=1e-7)  # on the line, x₀ ≥ 0.2 active
     for a, b in zip(jax.tree.leaves(cold), jax.tree.leaves(zero), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_supplied_lagrangian_hessian_gives_the_dense_solve():
+    """``lagrangian_hessian`` (the problem's own ∇²(f + wᵀc)) replaces the dense autodiff Hessian: with the
+    exact one the solve takes the same steps to rounding; a matrix of the wrong shape is a named error."""
+    exact = lambda x, a, w_eq, w_in: jnp.diag(jnp.array([2.0, 2.0 + 2.0 * w_in[1]]))
+    dense = small_cold()
+    supplied = solve(small_objective, SMALL_X0, SMALL_TARGET, lagrangian_hessian=exact, **SMALL_KW)
+    assert int(supplied.status) == Status.CONVERGED and int(supplied.iterations) == int(dense.iterations)
+    for a, b in zip(jax.tree.leaves(dense), jax.tree.leaves(supplied), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
+    # it is called (a wrong shape is caught when the solve is traced)
+    with pytest.raises(ValueError, match="lagrangian_hessian: must return an"):
+        wrong = lambda x, a, w_eq, w_in: jnp.eye(3)
+        solve(small_objective, SMALL_X0, SMALL_TARGET, lagrangian_hessian=wrong, **SMALL_KW)

@@ -10,7 +10,7 @@ from ttjax.compilation import count_compilations
 from ttjax.physics import ball, kinematics
 from ttjax.physics import predict as predictmod
 from ttjax.planning import targets
-from ttjax.planning.planner import PlannerConfig, compile_planner, plan
+from ttjax.planning.planner import PROGRAMS, PlannerConfig, compile_planner, plan
 from ttjax.planning.players import focused
 from ttjax.planning.types import PlanStatus
 from ttjax.planning.verify import Outcome, verify_plan
@@ -99,7 +99,7 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
     with count_compilations() as seen:
         again = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", init=pl)
     # a warm start re-traces the preparation (it reads the previous plan) but reuses the cold batch's solve
-    assert seen.traces["_prepare_flat"] == 1 and seen.traces["_solve_flat"] == 0, seen.traces
+    assert seen.traces[PROGRAMS["prepare"]] == 1 and seen.traces[PROGRAMS["solve"]] == 0, seen.traces
     converged = [i for i in (0, 3) if int(pl.status[i]) == PlanStatus.CONVERGED]
     assert converged, "no cold solve converged: the warm-start comparison needs one"
     for i in (0, 3):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import NoReturn
@@ -164,7 +165,51 @@ def register_commands() -> None:
     from ttjax.cli import bench, fit, plan, render, sweep, tune  # noqa: F401
 
 
+def _command_path(command, args: Sequence[str]) -> str:
+    """``ttjax bench plan`` for ``args`` = ``bench plan --batches``: the (sub)commands named at its start."""
+    words = ["ttjax"]
+    for word in args:
+        command = getattr(command, "commands", {}).get(word)
+        if command is None:
+            break
+        words.append(word)
+    return " ".join(words)
+
+
+def run(args: Sequence[str] | None = None) -> int:
+    """Run the command line on ``args`` (default: ``sys.argv[1:]``) and return its exit status.
+
+    Typer's own parsing errors (an unknown option or command, a value of the wrong type, a missing argument)
+    print one line on stderr like ``fail`` — ``error: ttjax plan: No such option: --nope (ttjax plan --help)``
+    — with exit code 2, instead of Typer's framed multi-line panel.
+    """
+    import importlib
+
+    # Typer raises click's exception classes: its vendored copy in newer Typer, click itself in older ones;
+    # the module that defines its public BadParameter holds them all.
+    click = importlib.import_module(typer.BadParameter.__module__)
+    register_commands()
+    args = list(sys.argv[1:] if args is None else args)
+    command = typer.main.get_command(app)
+    try:
+        status = command.main(args=args, prog_name="ttjax", standalone_mode=False)
+    except click.NoArgsIsHelpError as e:  # `ttjax` or `ttjax bench` alone: their help
+        typer.echo(e.ctx.get_help())
+        return e.exit_code
+    except click.UsageError as e:
+        where = e.ctx.command_path if e.ctx is not None else _command_path(command, args)
+        message = " ".join(e.format_message().split())
+        typer.echo(f"error: {where}: {message} ({where} --help)", err=True)
+        return e.exit_code
+    except click.ClickException as e:
+        typer.echo(f"error: {' '.join(e.format_message().split())}", err=True)
+        return e.exit_code
+    except click.Abort:
+        typer.echo("error: aborted", err=True)
+        return 1
+    return status if isinstance(status, int) else 0
+
+
 def main() -> None:
     """Console-script entry point."""
-    register_commands()
-    app()
+    raise SystemExit(run())

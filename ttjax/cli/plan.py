@@ -5,6 +5,9 @@ plan found within the constraints and joint limits?) and, for a usable plan, the
 running it kinematically against the ball (``ttjax.planning.verify``: returned, missed, net, out). A ``note`` says in
 one line why they disagree when they do. A failed plan prints only its status and reason: its arrays are a
 solver's last iterate, not a strike.
+
+Exit status (``exit_code``): 0 for a usable plan, 1 when the planner found none (the result is still printed),
+2 for bad arguments (``ttjax.cli.fail``), so a script can tell the three apart without parsing the output.
 """
 
 from __future__ import annotations
@@ -114,6 +117,11 @@ def plan_summary(plan, check, player: str, tolerance: float) -> dict:
     return result
 
 
+def exit_code(result: dict) -> int:
+    """The command's exit status for a printed ``plan_summary``: 0 for a usable plan, 1 when none was found."""
+    return 0 if result["usable"] else 1
+
+
 def spin_option(spin: str) -> list[float]:
     """``--spin``: three numbers, or a parameters file whose ``[filter] spin_prior`` (``ttjax fit``) is the spin."""
     if spin.lower().endswith(".toml"):
@@ -150,7 +158,8 @@ def plan_command(
 ) -> None:
     """Plan a strike for one ball state, verify it by kinematic execution, and print the result.
 
-    Without --pos / --vel it plans for the centre ball gun's mean ball at launch (docs/frame.md).
+    Without --pos / --vel it plans for the centre ball gun's mean ball at launch (docs/frame.md). Exit
+    status: 0 for a usable plan, 1 when the planner found none, 2 for bad arguments.
     """
     if player not in PLAYER_OPTIONS:
         fail(f"--player: unknown {player!r} (expected focused, defensive or vhp)")
@@ -199,7 +208,7 @@ def plan_command(
     result = plan_summary(plan, check, player, config.solver.feasibility_tol)
     if as_json:
         typer.echo(json.dumps(result, indent=2, allow_nan=False))
-        return
+        raise typer.Exit(exit_code(result))
     from rich.console import Console
     from rich.table import Table
 
@@ -208,3 +217,4 @@ def plan_command(
         if value is not None:
             table.add_row(key.replace("_", " "), str(value))
     Console().print(table)
+    raise typer.Exit(exit_code(result))

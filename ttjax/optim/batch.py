@@ -24,7 +24,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from ttjax.optim import constrained
-from ttjax.optim.constrained import Constraint, Multipliers, Objective, Solution, SolverConfig, SolverState
+from ttjax.optim.constrained import Constraint, Hessian, Multipliers, Objective, Solution, SolverConfig, SolverState
 
 __all__ = ["solve_many", "default_lanes"]
 
@@ -43,9 +43,12 @@ def _init(objective, x0, args, bounds, multipliers, valid, *, eq, ineq, residual
     return jax.vmap(one)(x0, args, bounds, multipliers, valid)
 
 
-@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "residuals", "config", "steps"))
-def _run(objective, lanes: SolverState, *, eq, ineq, residuals, config, steps) -> tuple[SolverState, jax.Array]:
-    step = lambda s: constrained.run(objective, s, eq=eq, ineq=ineq, residuals=residuals, config=config, steps=steps)
+@partial(jax.jit, static_argnames=("objective", "eq", "ineq", "residuals", "lagrangian_hessian", "config", "steps"))
+def _run(
+    objective, lanes: SolverState, *, eq, ineq, residuals, lagrangian_hessian, config, steps
+) -> tuple[SolverState, jax.Array]:
+    fns = dict(eq=eq, ineq=ineq, residuals=residuals, lagrangian_hessian=lagrangian_hessian)
+    step = lambda s: constrained.run(objective, s, **fns, config=config, steps=steps)
     lanes = jax.vmap(step)(lanes)
     return lanes, jax.vmap(lambda s: constrained.finished(s, config))(lanes)
 
@@ -80,6 +83,7 @@ def solve_many(
     eq: Constraint | None = None,
     ineq: Constraint | None = None,
     residuals: Constraint | None = None,
+    lagrangian_hessian: Hessian | None = None,
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
     multipliers: Multipliers | None = None,
@@ -116,7 +120,9 @@ def solve_many(
     queued = width  # the next problem to load
     lanes_state = _take(states, jnp.asarray(held))
     while True:
-        lanes_state, fin = _run(objective, lanes_state, **fns, config=config, steps=steps)
+        lanes_state, fin = _run(
+            objective, lanes_state, **fns, lagrangian_hessian=lagrangian_hessian, config=config, steps=steps
+        )
         fin = np.asarray(fin)
         if queued >= n_prob and fin.all():
             break

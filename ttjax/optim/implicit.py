@@ -10,8 +10,8 @@ returned, the KKT conditions of the active set
 (F = f + ½‖r‖²; A: the inequalities with μ > 0 or c ≥ −``active_tol``; B: the variables at a bound,
 rows E of the identity) define x*(θ) implicitly, so dz/dθ = −K⁻¹ ∂G/∂θ with the KKT matrix
 
-    K = [ H  Aᵀ ]     H = ∇²ₓ(F + λᵀc_eq + μ_Aᵀc_A)  (exact, forward-over-reverse autodiff),
-        [ A  0  ]     A = (∇c_eq; ∇c_A; E).
+    K = [ H  Aᵀ ]     H = ∇²ₓ(F + λᵀc_eq + μ_Aᵀc_A)  (exact: forward-over-reverse autodiff, or the
+        [ A  0  ]         problem's ``lagrangian_hessian``),  A = (∇c_eq; ∇c_A; E).
 
 The reverse rule solves one linear system, Kᵀ(u, v) = (x̄ + c̄ ∇F, 0), and returns
 θ̄ = −(∂G/∂θ)ᵀ(u, v) + c̄ ∂F/∂θ (one ``jax.vjp`` of G). K is solved in the least-squares sense (SVD,
@@ -54,6 +54,7 @@ class _Problem(NamedTuple):
     eq: Any
     ineq: Any
     residuals: Any
+    lagrangian_hessian: Any
     config: SolverConfig
     active_tol: float
 
@@ -116,7 +117,10 @@ def kkt_adjoint(prob: _Problem, sol: Solution, args, lower, upper, x_bar, cost_b
             m_bound * (x - jnp.where(fixed, bound, x)),
         )
 
-    hess = jax.jacfwd(grad_l)(x, args)
+    if prob.lagrangian_hessian is None:
+        hess = jax.jacfwd(grad_l)(x, args)
+    else:  # the problem's own exact Hessian (the same matrix, cheaper): weights λ and the active μ
+        hess = jnp.asarray(prob.lagrangian_hessian(x, args, lam, mu), dtype)
     hess = 0.5 * (hess + hess.T)
     j_eq = jax.jacfwd(lambda x: _vector(prob.eq, x, args))(x).reshape(-1, n)
     j_in = jax.jacfwd(lambda x: _vector(prob.ineq, x, args))(x).reshape(-1, n) * m_ineq[:, None]
@@ -162,6 +166,7 @@ def _solve(prob: _Problem, x0, args, lower, upper, multipliers, valid) -> Soluti
         eq=prob.eq,
         ineq=prob.ineq,
         residuals=prob.residuals,
+        lagrangian_hessian=prob.lagrangian_hessian,
         bounds=(lower, upper),
         config=prob.config,
         multipliers=multipliers,
@@ -193,6 +198,7 @@ def solve(
     eq=None,
     ineq=None,
     residuals=None,
+    lagrangian_hessian=None,
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
     multipliers: Multipliers | None = None,
@@ -215,5 +221,5 @@ def solve(
     else:
         lower = jnp.broadcast_to(jnp.asarray(bounds[0], x0.dtype), (n,))
         upper = jnp.broadcast_to(jnp.asarray(bounds[1], x0.dtype), (n,))
-    prob = _Problem(objective, eq, ineq, residuals, config, float(active_tol))
+    prob = _Problem(objective, eq, ineq, residuals, lagrangian_hessian, config, float(active_tol))
     return _solve(prob, x0, args, lower, upper, multipliers, jnp.asarray(valid, bool))

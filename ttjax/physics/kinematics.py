@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from ttjax.params import WAMParams
@@ -37,6 +38,7 @@ __all__ = [
     "normal_jacobian",
     "velocity_jacobian",
     "racket_hit_state",
+    "racket_hit_curvature",
     "racket_pose_jacobians",
 ]
 
@@ -78,17 +80,24 @@ def _as_joints(q: Array, name: str = "q") -> Array:
     return q
 
 
-def _joint_rotation(pattern: str, qi: Array) -> Array:
-    """Rotation of one joint transform (docs/robot.md#chain table), (..., 3, 3) for joint angles ``qi`` (...)."""
-    c, s = jnp.cos(qi), jnp.sin(qi)
-    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
-    if pattern == "z":
-        rows = ((c, -s, zero), (s, c, zero), (zero, zero, one))
-    elif pattern == "minus":
-        rows = ((zero, zero, -one), (s, c, zero), (c, -s, zero))
-    else:
-        rows = ((zero, zero, one), (s, c, zero), (-c, s, zero))
-    return jnp.stack([jnp.stack(row, axis=-1) for row in rows], axis=-2)
+def _rotate(rot: Array, v: Array) -> Array:
+    """rot @ v for rotations (..., 3, 3) and a vector (3,), column by column (elementwise ops, no matrix product:
+    inside a solver's derivative passes a 3 × 3 product is a library call each)."""
+    return rot[..., :, 0] * v[0] + rot[..., :, 1] * v[1] + rot[..., :, 2] * v[2]
+
+
+def _turn(rot: Array, pattern: str, qi: Array) -> Array:
+    """rot @ A_i Rz(qi), (..., 3, 3): the rotation of one joint transform (docs/robot.md#chain table; ``_PATTERNS``)
+    applied to the columns of rot, with the structural zeros of A_i Rz(qi) skipped."""
+    c, s = jnp.cos(qi)[..., None], jnp.sin(qi)[..., None]
+    x, y, z = rot[..., :, 0], rot[..., :, 1], rot[..., :, 2]
+    if pattern == "z":  # Rz(q): columns (c, s, 0), (−s, c, 0), (0, 0, 1)
+        cols = (c * x + s * y, c * y - s * x, z)
+    elif pattern == "minus":  # columns (0, s, c), (0, c, −s), (−1, 0, 0)
+        cols = (s * y + c * z, c * y - s * z, -x)
+    else:  # "plus": columns (0, s, −c), (0, c, s), (1, 0, 0)
+        cols = (s * y - c * z, c * y + s * z, x)
+    return jnp.stack(cols, axis=-1)
 
 
 def _joint_offsets(wam: WAMParams, dtype) -> tuple[Array, ...]:
@@ -125,8 +134,8 @@ def link_frames(q: Array, wam: WAMParams | None = None) -> tuple[Array, Array]:
     pos = jnp.zeros((*batch, 3), q.dtype)
     positions, rotations = [pos], [rot]
     for i, (pattern, offset) in enumerate(zip(_PATTERNS, _joint_offsets(wam, q.dtype), strict=True)):
-        pos = pos + rot @ offset
-        rot = rot @ _joint_rotation(pattern, q[..., i])
+        pos = pos + _rotate(rot, offset)
+        rot = _turn(rot, pattern, q[..., i])
         positions.append(pos)
         rotations.append(rot)
     # The racket frame keeps the wrist orientation (identity rotation) and sits racket_offset along its z.
@@ -234,6 +243,54 @@ def _racket_hit_state_jvp(primals, tangents):
 
 
 racket_hit_state.defjvp(_racket_hit_state_jvp, symbolic_zeros=True)
+
+
+def _sorted_triples() -> np.ndarray:
+    """Flat index α·49 + β·7 + γ of the sorted triple (α ≤ β ≤ γ) of every (i, k, j), (7, 7, 7)."""
+    idx = np.sort(np.stack(np.meshgrid(*[np.arange(NUM_JOINTS)] * 3, indexing="ij"), axis=-1), axis=-1)
+    return idx[..., 0] * NUM_JOINTS**2 + idx[..., 1] * NUM_JOINTS + idx[..., 2]
+
+
+_TRIPLES = _sorted_triples()
+_LOWER = np.minimum.outer(np.arange(NUM_JOINTS), np.arange(NUM_JOINTS))
+_UPPER = np.maximum.outer(np.arange(NUM_JOINTS), np.arange(NUM_JOINTS))
+
+
+def racket_hit_curvature(q: Array, qd: Array, wam: WAMParams, a: Array, b: Array, c: Array) -> tuple[Array, Array]:
+    """Second derivatives of φ(q, q̇) = a·p(q) + b·n(q) + c·J(q) q̇ in closed form: (∂²φ/∂q², ∂²φ/∂q∂q̇), (7, 7) each.
+
+    p, n, J q̇ are the racket centre, normal and velocity of ``racket_hit_state``; a, b, c (3,) weights (a
+    Lagrangian's multipliers of the racket constraints). Turning joint k rotates everything distal about the
+    axis z_k through o_k, and the axes and origins of the later joints with it, so the derivatives of the
+    chain are nested cross products with the joints in increasing order (d_i = p − o_i):
+
+        ∂²p/∂q_i∂q_k = z_α × (z_β × d_β),   ∂²n/∂q_i∂q_k = z_α × (z_β × n),   (α, β) = sorted(i, k)
+        ∂³p/∂q_i∂q_k∂q_j = z_α × (z_β × (z_γ × d_γ)),   (α, β, γ) = sorted(i, k, j)
+
+    and J q̇ = Σ_j q̇_j ∂p/∂q_j, so ∂²(c·J q̇)/∂q_i∂q_k = Σ_j q̇_j c·∂³p/∂q_i∂q_k∂q_j and ∂²(c·J q̇)/∂q_i∂q̇_k =
+    c·∂²p/∂q_i∂q_k. Every contraction is a product of dot products of 7 × 3 arrays (elementwise ops, no
+    derivative pass through the chain). Unbatched: q, qd (7,).
+    """
+    positions, rotations = link_frames(q, wam)
+    pos, normal = positions[-1], rotations[-1, :, 1]
+    z, d = rotations[1:8, :, 2], pos - positions[1:8]  # (7, 3) axes and levers
+    dot = lambda u, v: jnp.sum(u[:, None, :] * v[None, :, :], axis=-1)  # (7, 7) of row dot products
+    zz, zd = dot(z, z), dot(z, d)  # z_α·z_β, z_α·d_β
+
+    along = lambda u, w: jnp.sum(u * w, axis=-1)  # row-wise u_i·w
+
+    def nested(w, v, zv):  # w·(z_α × (z_β × v_β)) = (w·z_β)(z_α·v_β) − (w·v_β)(z_α·z_β), for α ≤ β
+        return along(z, w)[None, :] * zv - along(v, w)[None, :] * zz
+
+    sym = lambda m: m[_LOWER, _UPPER]  # entry (min, max): the derivatives are symmetric in their order
+    h_pos = nested(a, d, zd)
+    h_normal = along(z, b)[None, :] * along(z, normal)[:, None] - jnp.sum(normal * b) * zz
+    h_cross = nested(c, d, zd)
+    # c·(z_α × (z_β × (z_γ × d_γ))) = (c × z_α)·z_γ (z_β·d_γ) − (c × z_α)·d_γ (z_β·z_γ)
+    cz = jnp.cross(c[None, :], z)  # (7, 3): c × z_α
+    third = dot(cz, z)[:, None, :] * zd[None, :, :] - dot(cz, d)[:, None, :] * zz[None, :, :]  # (α, β, γ)
+    h_vel = jnp.sum(third.reshape(-1)[_TRIPLES] * qd[None, None, :], axis=-1)
+    return sym(h_pos) + sym(h_normal) + h_vel, sym(h_cross)
 
 
 def racket_state(q: Array, qd: Array, wam: WAMParams | None = None) -> RacketState:

@@ -29,6 +29,7 @@ __all__ = [
     "limit_margins",
     "limit_violations",
     "strike_limit_terms",
+    "joint_limit_terms",
     "within_limits",
     "cubic_within_limits",
     "StrikeStart",
@@ -112,11 +113,11 @@ def _critical_times(coeffs: tuple[jax.Array, ...], T: jax.Array):
 
 
 @jax.custom_jvp
-def _critical_values(coeffs: tuple[jax.Array, ...], T: jax.Array) -> jax.Array:
+def _critical_values(coeffs: tuple[jax.Array, ...], T: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Values of the cubic p = coeffs (highest power first) at its critical points inside (0, T).
 
-    Returns shape (2, ...): one value per root of p'; where a root is missing or outside (0, T) the value
-    at t = 0 stands in (an endpoint is a candidate anyway, so min/max are unaffected).
+    Returns two arrays: one value per root of p'; where a root is missing or outside (0, T) the value at
+    t = 0 stands in (an endpoint is a candidate anyway, so min/max are unaffected).
 
     The derivative follows the envelope theorem: since p'(t*) = 0, d p(t*(c), c) = Σ_k dc_k t*^k, with no
     term in dt*/dc. That keeps first derivatives exact even where dt*/dc blows up (two critical points
@@ -124,7 +125,7 @@ def _critical_values(coeffs: tuple[jax.Array, ...], T: jax.Array) -> jax.Array:
     exact second derivatives for Newton-type solvers.
     """
     t1, ok1, t2, ok2 = _critical_times(coeffs, T)
-    return jnp.stack([jnp.where(ok, _horner(coeffs, t), coeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2))])
+    return tuple(jnp.where(ok, _horner(coeffs, t), coeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2)))
 
 
 @_critical_values.defjvp
@@ -132,9 +133,31 @@ def _critical_values_jvp(primals, tangents):
     coeffs, T = primals
     dcoeffs, _ = tangents  # the roots' validity is piecewise constant in T: no T term
     t1, ok1, t2, ok2 = _critical_times(coeffs, T)
-    values = jnp.stack([jnp.where(ok, _horner(coeffs, t), coeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2))])
-    dvalues = jnp.stack([jnp.where(ok, _horner(dcoeffs, t), dcoeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2))])
+    values = tuple(jnp.where(ok, _horner(coeffs, t), coeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2)))
+    dvalues = tuple(jnp.where(ok, _horner(dcoeffs, t), dcoeffs[-1]) for t, ok in ((t1, ok1), (t2, ok2)))
     return values, dvalues
+
+
+def _speed_extremum(a3: jax.Array, a2: jax.Array, a1: jax.Array, T: jax.Array) -> jax.Array:
+    """q̇ = 3a3 t² + 2a2 t + a1 at its extremum t* = −a2/(3a3) where t* lies inside (0, T), else q̇(0) = a1.
+
+    There q̇(t*) = a1 − a2²/(3a3), a smooth function of the coefficients whose derivatives are those of the
+    envelope theorem (q̈(t*) = 0); the division is guarded before it happens (no NaN in untaken branches).
+    """
+    den = 3.0 * a3
+    ok = (den != 0.0) & (jnp.abs(a2) < jnp.abs(den) * T) & (a2 * den < 0.0)
+    return jnp.where(ok, a1 - a2 * a2 / jnp.where(ok, den, 1.0), a1)
+
+
+def _first_extreme(candidates, better) -> jax.Array:
+    """The first of the candidates that no later one beats (``better(v, best)``: v strictly better), as
+    ``argmax`` picks the first of equal maxima. A chain of selects: derivatives flow through the chosen
+    candidate only (``jnp.max``'s rule spreads them over ties and divides by their count, which is 0/0 under
+    ``jit`` when a fused recomputation rounds the candidates differently)."""
+    best = candidates[0]
+    for v in candidates[1:]:
+        best = jnp.where(better(v, best), v, best)
+    return best
 
 
 def extrema(c: Cubic) -> Extrema:
@@ -157,23 +180,15 @@ def extrema(c: Cubic) -> Extrema:
     """
     T = jnp.broadcast_to(c.T[..., None], c.a3.shape)
     pos = (c.a3, c.a2, c.a1, c.a0)
-    vel = (jnp.zeros_like(c.a3), 3.0 * c.a3, 2.0 * c.a2, c.a1)  # as a cubic with a vanishing t³ term
-    q_all = jnp.concatenate([jnp.stack([c.a0, _horner(pos, T)]), _critical_values(pos, T)])
-    qd_all = jnp.concatenate([jnp.stack([c.a1, _horner(vel, T)]), _critical_values(vel, T)])
+    q_all = (c.a0, _horner(pos, T), *_critical_values(pos, T))
+    qd_all = (c.a1, (3.0 * c.a3 * T + 2.0 * c.a2) * T + c.a1, _speed_extremum(c.a3, c.a2, c.a1, T))
     qdd_start, qdd_end = 2.0 * c.a2, 6.0 * c.a3 * T + 2.0 * c.a2
     return Extrema(
-        q_min=_pick(q_all, jnp.argmin(q_all, axis=0)),
-        q_max=_pick(q_all, jnp.argmax(q_all, axis=0)),
-        qd_max=jnp.abs(_pick(qd_all, jnp.argmax(jnp.abs(qd_all), axis=0))),
+        q_min=_first_extreme(q_all, lambda v, best: v < best),
+        q_max=_first_extreme(q_all, lambda v, best: v > best),
+        qd_max=jnp.abs(_first_extreme(qd_all, lambda v, best: jnp.abs(v) > jnp.abs(best))),
         qdd_max=jnp.where(jnp.abs(qdd_end) > jnp.abs(qdd_start), jnp.abs(qdd_end), jnp.abs(qdd_start)),
     )
-
-
-def _pick(values: jax.Array, index: jax.Array) -> jax.Array:
-    """values[index] along the candidates' axis 0. Derivatives flow through the chosen candidate only:
-    ``jnp.max``'s rule spreads them over the candidates equal to the maximum and divides by their count,
-    which is 0/0 under ``jit`` when a fused recomputation rounds the candidates differently."""
-    return jnp.take_along_axis(values, index[None], axis=0)[0]
 
 
 def limit_margins(c: Cubic, wam: WAMParams) -> LimitTerms:
@@ -216,9 +231,14 @@ class _Limits(NamedTuple):
     qdd_max: jax.Array
 
 
-def _strike_limit_terms(joint, scalar, include_return: bool) -> jax.Array:
-    q0, qd0, qf, qdf, q_rest, q_min, q_max, qd_max, qdd_max = joint
-    T, T_rest = scalar
+def joint_limit_terms(q0, qd0, qf, qdf, T, q_rest, T_rest, q_min, q_max, qd_max, qdd_max, include_return: bool = True):
+    """Limit terms of the strike (and return) joint by joint, (4 or 8, n), ≤ 0 when met ([K18] 34–35, 38–40).
+
+    Every argument but the durations T, T_rest (()) is a joint vector (n,): the rows of joint i depend on
+    joint i's entries and the durations only, so the terms of one joint are this function with n = 1 (how
+    the planners' exact Hessian takes them, ``ttjax.planning.strike.joint_hessian``). No custom derivative
+    rule at this level: autodiff sees the envelope-theorem rule of the extrema (``extrema``) only.
+    """
     limits = _Limits(q_min, q_max, qd_max, qdd_max)
 
     def terms(c):
@@ -229,6 +249,12 @@ def _strike_limit_terms(joint, scalar, include_return: bool) -> jax.Array:
     return jnp.stack(terms(strike) + (terms(ret) if include_return else []))
 
 
+def _strike_limit_terms(joint, scalar, include_return: bool) -> jax.Array:
+    q0, qd0, qf, qdf, q_rest, q_min, q_max, qd_max, qdd_max = joint
+    T, T_rest = scalar
+    return joint_limit_terms(q0, qd0, qf, qdf, T, q_rest, T_rest, q_min, q_max, qd_max, qdd_max, include_return)
+
+
 @partial(jax.custom_jvp, nondiff_argnums=(2,))
 def _separable_limit_terms(joint, scalar, include_return):
     return _strike_limit_terms(joint, scalar, include_return)
@@ -237,26 +263,28 @@ def _separable_limit_terms(joint, scalar, include_return):
 def _separable_limit_terms_jvp(include_return, primals, tangents):
     """Joint by joint, the terms depend on that joint's entries and the two durations only, so a tangent
     of any direction is Σ_k ∂/∂a_k ⊙ da_k over the per-joint inputs plus the durations' terms: one
-    directional derivative per input (all joints at once), shared by every direction of a Jacobian."""
+    directional derivative per input (all joints at once; the inputs with a tangent in one vmapped pass),
+    shared by every direction of a Jacobian."""
     joint, scalar = primals
     d_joint, d_scalar = tangents
     f = lambda j, s: _strike_limit_terms(j, s, include_return)
     out = f(joint, scalar)
     zero = lambda t: isinstance(t, SymbolicZero)
+    moving = [(g, k) for g, d_args in enumerate((d_joint, d_scalar)) for k, d in enumerate(d_args) if not zero(d)]
+    if not moving:
+        return out, jnp.zeros_like(out)
+
+    def unit(g, k):  # the tangent (1 in input k of group g, 0 elsewhere)
+        groups = [[jnp.zeros_like(a) for a in args] for args in (joint, scalar)]
+        groups[g][k] = jnp.ones_like(groups[g][k])
+        return tuple(groups[0]), tuple(groups[1])
+
+    units = [unit(g, k) for g, k in moving]
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *units)
+    partials = jax.vmap(lambda t: jax.jvp(f, (joint, scalar), t)[1])(stacked)  # (k, K, n)
     d_out = jnp.zeros_like(out)
-    for group, (args, d_args) in enumerate(((joint, d_joint), (scalar, d_scalar))):
-        for k, d in enumerate(d_args):
-            if zero(d):
-                continue
-            unit = [jnp.zeros_like(a) for a in args]
-            unit[k] = jnp.ones_like(args[k])
-            tj = (
-                (tuple(unit), tuple(jnp.zeros_like(a) for a in scalar))
-                if group == 0
-                else (tuple(jnp.zeros_like(a) for a in joint), tuple(unit))
-            )
-            _, partial_k = jax.jvp(f, (joint, scalar), tj)
-            d_out = d_out + partial_k * d  # (K, n) ⊙ (n,) per joint, or ⊙ () for a duration
+    for i, (g, k) in enumerate(moving):
+        d_out = d_out + partials[i] * (d_joint, d_scalar)[g][k]  # (K, n) ⊙ (n,) per joint, or ⊙ () for a duration
     return out, d_out
 
 

@@ -44,16 +44,25 @@ __all__ = [
 ]
 
 PROBLEMS = {
-    "focused": (focused.objective, None, focused.equalities, focused.inequalities),
-    "defensive": (defensive.objective, defensive.residuals, defensive.equalities, defensive.inequalities),
+    "focused": (focused.objective, None, focused.equalities, focused.inequalities, focused.lagrangian_hessian),
+    "defensive": (
+        defensive.objective,
+        defensive.residuals,
+        defensive.equalities,
+        defensive.inequalities,
+        defensive.lagrangian_hessian,
+    ),
 }
-"""The optimising players' problems: (objective, least-squares residuals or None, equalities, inequalities)."""
+"""The optimising players' problems: (objective, least-squares residuals or None, equalities, inequalities,
+the exact Hessian of the Lagrangian from the problem's structure (``constrained.solve``'s
+``lagrangian_hessian``) or None)."""
 
 ROBUST_PROBLEMS = {
-    "focused": (focused.objective, robust.residuals, focused.equalities, focused.inequalities),
+    "focused": (focused.objective, robust.residuals, focused.equalities, focused.inequalities, None),
 }
 """The players with a robust plan (``ttjax.planning.robust``): the Focused Player with the expected squared
-racket–ball offset over the sigma points as least-squares residuals added to its effort."""
+racket–ball offset over the sigma points as least-squares residuals added to its effort (its exact Hessian
+by the dense forward-over-reverse pass)."""
 
 
 class Prepared(NamedTuple):
@@ -149,13 +158,14 @@ class SolverCall(NamedTuple):
     residuals: object
     eq: object
     ineq: object
+    lagrangian_hessian: object
     config: constrained.SolverConfig
 
 
 def solver_call(player: str, config: PlannerConfig, robust_plan: bool = False) -> SolverCall:
     """The player's problem ("focused" or "defensive", ``PROBLEMS``; with ``robust_plan``
     ``ROBUST_PROBLEMS``) and its solver settings."""
-    objective, residuals, eq, ineq = (ROBUST_PROBLEMS if robust_plan else PROBLEMS)[player]
+    objective, residuals, eq, ineq, hessian = (ROBUST_PROBLEMS if robust_plan else PROBLEMS)[player]
     solver_config = dataclasses.replace(config.solver, hessian=config.focused_hessian)
     if player == "defensive":
         solver_config = dataclasses.replace(
@@ -163,7 +173,7 @@ def solver_call(player: str, config: PlannerConfig, robust_plan: bool = False) -
         )
     if robust_plan:
         solver_config = dataclasses.replace(solver_config, max_iterations=config.robust_iterations)
-    return SolverCall(objective, residuals, eq, ineq, solver_config)
+    return SolverCall(objective, residuals, eq, ineq, hessian, solver_config)
 
 
 def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> Plan:
@@ -233,6 +243,7 @@ def solve_prepared(
         eq=call.eq,
         ineq=call.ineq,
         residuals=call.residuals,
+        lagrangian_hessian=call.lagrangian_hessian,
         bounds=strikemod.bounds(prep.problem),
         config=call.config,
         multipliers=prep.multipliers,

@@ -47,6 +47,7 @@ __all__ = [
     "is_player",
     "player_names",
     "vhp_plane",
+    "PROGRAMS",
 ]
 
 PlayerName = Literal["focused", "defensive", "vhp"]
@@ -156,6 +157,11 @@ def _solve_flat(prep: Prepared, params: Params, *, player: str, config: PlannerC
     return jax.vmap(fn)(prep)
 
 
+PROGRAMS = {"prepare": _prepare_flat.__name__, "solve": _solve_flat.__name__}
+"""The names under which ``plan``'s batched preparation and solve appear in ``ttjax.compilation`` counts (a
+warm-started call of a batch shape already planned cold traces "prepare" again, "solve" not)."""
+
+
 @jax.jit
 def _lane_problem(prep: Prepared, params: Params):
     """The batch's strike problems with the shared parameters broadcast to every ball, and their bounds."""
@@ -187,6 +193,7 @@ def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: Planner
         eq=call.eq,
         ineq=call.ineq,
         residuals=call.residuals,
+        lagrangian_hessian=call.lagrangian_hessian,
         bounds=bounds,
         config=call.config,
         multipliers=prep.multipliers,

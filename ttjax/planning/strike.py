@@ -25,6 +25,7 @@ __all__ = [
     "join",
     "segments",
     "limit_constraints",
+    "joint_hessian",
     "effort",
     "bounds",
     "hitting_window",
@@ -117,6 +118,47 @@ def limit_constraints(x: jax.Array, p: StrikeProblem, include_return: bool = Tru
         p.q0, p.qd0, q_f, qd_f, T, p.q_rest, p.T_rest, p.params.wam, include_return=include_return
     )
     return terms.reshape(-1) + LIMIT_MARGIN
+
+
+def joint_hessian(x: jax.Array, p: StrikeProblem, w_limits: jax.Array, include_return: bool = True) -> jax.Array:
+    """∇²ₓ[effort(x) + w_limitsᵀ limit_constraints(x)] exactly, (15, 15), from one 3 × 3 block per joint.
+
+    The effort (30) and the limit terms (38–40) are sums over the joints of functions of that joint's
+    (q_f,i, q̇_f,i) and the hitting time T only (the return's terms of (q_f,i, q̇_f,i) alone), so their
+    Hessian is seven 3 × 3 blocks on (q_f,i, q̇_f,i, T) that overlap in the (T, T) entry: one small
+    forward-over-forward Hessian vmapped over the joints instead of a 15-direction pass over everything.
+    ``w_limits``: weights of ``limit_constraints``' rows (4·7 or 8·7).
+    """
+    q_f, qd_f, T = split(x)
+    wam = p.params.wam
+    dtype = x.dtype
+    vec = lambda a: jnp.broadcast_to(jnp.asarray(a, dtype), (7,))
+    rows = 8 if include_return else 4
+    w = jnp.reshape(w_limits, (rows, 7))  # limit_constraints flattens (rows, joints) row-major
+
+    def one_joint(u, q0, qd0, q_rest, weight, q_min, q_max, qd_max, qdd_max, w_joint):
+        one = lambda a: jnp.reshape(a, (1,))
+        qf, qdf, t = u[0], u[1], u[2]
+        strike, ret = trajectory.strike_and_return(one(q0), one(qd0), one(qf), one(qdf), t, one(q_rest), p.T_rest)
+        e = EFFORT_SCALE * (trajectory.cost(strike, one(weight)) + trajectory.cost(ret, one(weight)))
+        terms = limits.joint_limit_terms(
+            *map(one, (q0, qd0, qf, qdf)), t, one(q_rest), p.T_rest,
+            *map(one, (q_min, q_max, qd_max, qdd_max)), include_return=include_return,
+        )  # fmt: skip
+        return e + jnp.sum(w_joint * terms[:, 0])
+
+    u = jnp.stack([q_f, qd_f, jnp.broadcast_to(T, (7,))], axis=1)  # (7, 3)
+    data = (p.q0, p.qd0, p.q_rest, p.weights, wam.q_min, wam.q_max, wam.qd_max, wam.qdd_max)
+    hess = jax.jacfwd(jax.jacfwd(one_joint))
+    b = jax.vmap(hess, in_axes=(0,) * 9 + (1,))(u, *map(vec, data), w)  # (7, 3, 3)
+    diag = lambda v: jnp.eye(7, dtype=dtype) * v
+    return jnp.block(
+        [
+            [diag(b[:, 0, 0]), diag(b[:, 0, 1]), b[:, 0, 2, None]],
+            [diag(b[:, 1, 0]), diag(b[:, 1, 1]), b[:, 1, 2, None]],
+            [b[None, :, 2, 0], b[None, :, 2, 1], jnp.sum(b[:, 2, 2]).reshape(1, 1)],
+        ]
+    )
 
 
 def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:

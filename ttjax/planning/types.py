@@ -192,7 +192,8 @@ class PlannerConfig:
       robust_iterations: iteration budget of a robust plan (its hitting time moves further from the
         initial guess than the mean plan's: measured 20–35 iterations on average against 9–24 in the
         [K18] Fig. 9a setting, docs/gradients.md#robust-plans).
-      solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget).
+      solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget;
+        ``compact_branches`` on: see ``constrained.SolverConfig``).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
         what the ball can tell apart.
     """
@@ -206,7 +207,9 @@ class PlannerConfig:
     limit_samples: int = 100
     limit_tolerance: float = 1e-3
     solver: constrained.SolverConfig = dataclasses.field(
-        default_factory=lambda: constrained.SolverConfig(max_iterations=80, grad_tol=1e-4, feasibility_tol=1e-4)
+        default_factory=lambda: constrained.SolverConfig(
+            max_iterations=80, grad_tol=1e-4, feasibility_tol=1e-4, compact_branches=True
+        )
     )
     defensive_iterations: int = 150
     focused_hessian: str = "exact"

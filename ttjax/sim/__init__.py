@@ -10,7 +10,7 @@ Public API::
 
 The loop (``ttjax.sim.loop``: the scan over ticks, ``State``, ``Trace``, ``TrialResult``) composes the physical
 world (``ttjax.sim.env``: arm, ball, contacts) and the robot's side (``ttjax.sim.agent``: cameras, estimator,
-player, tracking controller); ``ttjax.sim.render`` draws a recorded rollout. See [K18] §6 / [M11] for the
+player; ``ttjax.sim.control``: the tracking controller); ``ttjax.sim.render`` draws a recorded rollout. See [K18] §6 / [M11] for the
 experiments it reproduces.
 """
 

@@ -95,7 +95,7 @@ class SimConfig:
       min_hit_time: an update is rejected if it would hit sooner than this, s.
       kp, kd: PD gains of the tracking controller, 1/s² and 1/s (natural frequency √kp).
       max_execution_delay: the longest ``Conditions.execution_delay`` a trial of this program may have, s: it
-        sizes the queue of controller references (``ttjax.sim.agent.Queue``, round(max/dt) + 1 ticks); 0 (the
+        sizes the queue of controller references (``ttjax.sim.control.execute``, round(max/dt) + 1 ticks); 0 (the
         default) compiles no queue, and every trial's delay must then be 0.
       planner: the ``ttjax.planning.planner.PlannerConfig`` the loop hands its planner players (static,
         hashable; not a ``[sim]`` key of a sweep config).

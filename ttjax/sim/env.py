@@ -34,7 +34,7 @@ class SimEnv(NamedTuple):
     """The MuJoCo side of the simulator: the MJX model and arm indices (None in kinematic mode), the arm's
     rigid-body parameters for the torques of kinematic tracking (``ttjax.physics.dynamics``), and the body ids
     of the arm's moving links (``ttjax.physics.scene.MOVING_BODY_NAMES``; None in kinematic mode), whose masses
-    and inertias a controller with a wrong dynamics model scales (``ttjax.sim.agent.controller_model``)."""
+    and inertias a controller with a wrong dynamics model scales (``ttjax.sim.control.controller_model``)."""
 
     model: Any  # mjx.Model
     arm_qpos: Any  # np.ndarray (7,)

@@ -9,7 +9,7 @@ docs/robot.md; [K18] §6):
 1. at planning ticks the player is asked for (re-)plans, at the batch level behind one scalar ``lax.cond``
    ("does any trial want a plan now?"), so the expensive planner runs only at planning ticks and only when
    some ball needs it (``ttjax.sim.agent.plan_step``);
-2. the vmapped per-trial ``step``: the tracking controller's command (``ttjax.sim.agent.control``), the arm,
+2. the vmapped per-trial ``step``: the tracking controller's command (``ttjax.sim.control.control``), the arm,
    the ball and its contacts (``ttjax.sim.env.step``), the cameras and the estimator's per-tick part;
 3. the EKF's frame-rate updates and initial fits, at the batch level behind scalar ``lax.cond``s
    (``ttjax.sim.agent.estimator_batch``), fed the frames that ``step`` delivered.
@@ -27,9 +27,11 @@ import jax.numpy as jnp
 
 from ttjax.physics.contact import classify, fly_on
 from ttjax.sim import agent as agentmod
+from ttjax.sim import control as controlmod
 from ttjax.sim import env as envmod
-from ttjax.sim.agent import AgentState, Frame, control_torque, piece_start, warm_start
+from ttjax.sim.agent import AgentState, Frame, piece_start, warm_start
 from ttjax.sim.config import Conditions, SimConfig
+from ttjax.sim.control import control_torque
 from ttjax.sim.env import SimEnv, Stats, WorldState, make_env
 
 __all__ = [
@@ -124,7 +126,7 @@ def step(state: State, cond: Conditions, cfg: SimConfig, env: SimEnv) -> tuple[S
     """Advance one trial by one control tick (controller, arm, ball, racket contact, cameras, the estimator's
     per-tick part); returns the state and the camera frame delivered this tick, for the EKF's batch step."""
     agent, tick = state.agent, state.world.tick
-    cmd, queue = agentmod.control(state.world, agent.planning, agent.queue, cond, cfg, env)
+    cmd, queue = controlmod.control(state.world, agent.planning, agent.queue, cond, cfg, env)
     world, stats = envmod.step(state.world, state.stats, cmd, cond, cfg, env)
     cam, frame = agentmod.camera(agent.camera, tick, world.flight.pos, world.flight.vel, cond, cfg)
     est = agentmod.estimate_tick(agent.estimate, frame, tick, cond, cfg)
@@ -163,7 +165,7 @@ def result(state: State, cond: Conditions) -> TrialResult:
 
 def _trace(state: State, conds: Conditions, cfg: SimConfig) -> Trace:
     w, a = state.world, state.agent
-    start = jax.vmap(lambda p, q, k, c: agentmod.executed_piece_start(p, q, k, c, cfg))(
+    start = jax.vmap(lambda p, q, k, c: controlmod.executed_piece_start(p, q, k, c, cfg))(
         a.planning, a.queue, w.tick, conds
     )
     return Trace(w.flight.pos, w.flight.vel, w.q, w.qd, w.tau, w.racket.pos, start)

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 
 from ttjax.physics import ball as ballmod
 from ttjax.physics import predict as predictmod
-from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints
+from ttjax.planning.strike import StrikeProblem, effort, hit_state, joint_hessian, limit_constraints
 from ttjax.planning.types import PlannerConfig
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "residuals",
     "equalities",
     "inequalities",
+    "lagrangian_hessian",
     "margins",
     "ALPHA_HIT",
     "ALPHA_LAND",
@@ -137,6 +138,11 @@ def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
 
 def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
+    return jnp.concatenate([_task_inequalities(x, p), limit_constraints(x, p, include_return=True)])
+
+
+def _task_inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The landing set, the net set, landing after the net, and landing at all, scaled by ``TASK_SCALE``."""
     rf = _return(x, p)
     t = p.params.table
     edge, net_line, clearance = margins(p, x.dtype)
@@ -158,4 +164,20 @@ def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
             ),
         ]
     )
-    return jnp.concatenate([TASK_SCALE * task, limit_constraints(x, p, include_return=True)])
+    return TASK_SCALE * task
+
+
+TASKS = 8
+"""Rows of ``inequalities`` before the joint limits (the landing and net sets)."""
+
+
+def lagrangian_hessian(x: jax.Array, p: StrikeProblem, w_eq: jax.Array, w_in: jax.Array) -> jax.Array:
+    """∇²ₓ[(55) + w_eqᵀ(42) + w_inᵀ(44–49, 57–58)] exactly, the solver's ``lagrangian_hessian`` (15, 15): the
+    effort and the joint limits joint by joint (``strike.joint_hessian``), the penalties (50), the hitting set
+    and the landing and net sets through the return flight by one dense forward-over-reverse pass."""
+
+    def task(y):
+        r = residuals(y, p)
+        return 0.5 * jnp.dot(r, r) + jnp.dot(w_eq, equalities(y, p)) + jnp.dot(w_in[:TASKS], _task_inequalities(y, p))
+
+    return joint_hessian(x, p, w_in[TASKS:], include_return=True) + jax.hessian(task)(x)

@@ -16,10 +16,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ttjax.physics import kinematics
 from ttjax.planning import targets
-from ttjax.planning.strike import StrikeProblem, effort, hit_state, limit_constraints, split
+from ttjax.planning.strike import StrikeProblem, effort, joint_hessian, limit_constraints, split
 
-__all__ = ["objective", "equalities", "inequalities"]
+__all__ = ["objective", "equalities", "inequalities", "lagrangian_hessian"]
 
 NORMAL_WEIGHT = 0.3
 """Metres per unit of normal mismatch in (32): balances it against the position residual (31)."""
@@ -32,17 +33,50 @@ def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
     return effort(x, p)
 
 
-def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
-    """(31–33) stacked: 9 residuals, in metres-equivalent units."""
-    T = split(x)[2]
+def _racket_side(pos: jax.Array, normal: jax.Array, vel: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The racket's half of (31–33), linear in the racket centre, normal (of ``kinematics``) and velocity."""
+    normal = p.face * normal
+    touch = pos + p.params.ball.ball_radius * normal
+    return jnp.concatenate([touch, NORMAL_WEIGHT * normal, VELOCITY_WEIGHT * vel])
+
+
+def _ball_side(T: jax.Array, p: StrikeProblem) -> jax.Array:
+    """The ball's half of (31–33) at the hitting time T: b(T), n_des(T) and v_des(T), weighted alike."""
     tab = p.table
-    pos, normal, vel, b, _ = hit_state(x, p)
+    b = targets.interpolate(tab.ball_pos, T, tab.dt)
     n_des = targets.interpolate(tab.racket_normal, T, tab.dt)
     n_des = n_des / jnp.linalg.norm(n_des)
     v_des = targets.interpolate(tab.racket_vel, T, tab.dt)
-    touch = pos + p.params.ball.ball_radius * normal - b
-    return jnp.concatenate([touch, NORMAL_WEIGHT * (normal - n_des), VELOCITY_WEIGHT * (vel - v_des)])
+    return jnp.concatenate([b, NORMAL_WEIGHT * n_des, VELOCITY_WEIGHT * v_des])
+
+
+def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+    """(31–33) stacked: 9 residuals, in metres-equivalent units."""
+    q_f, qd_f, T = split(x)
+    return _racket_side(*kinematics.racket_hit_state(q_f, qd_f, p.params.wam), p) - _ball_side(T, p)
 
 
 def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     return limit_constraints(x, p, include_return=True)
+
+
+def lagrangian_hessian(x: jax.Array, p: StrikeProblem, w_eq: jax.Array, w_in: jax.Array) -> jax.Array:
+    """∇²ₓ[(30) + w_eqᵀ(31–33) + w_inᵀ(38–40)] exactly, the solver's ``lagrangian_hessian`` (15, 15).
+
+    The effort and the joint limits joint by joint (``strike.joint_hessian``: seven 3 × 3 blocks). The racket
+    equalities are a function of q_f and q̇_f (the racket's side, affine in q̇_f) minus one of T (the ball's
+    side), so their Hessian has a (q_f, q_f) block, a (q_f, q̇_f) block and a (T, T) entry: the first two in
+    closed form from the chain's axes (``kinematics.racket_hit_curvature``, with the weights the racket's side
+    gives the centre, normal and velocity), the last by forward-over-forward differentiation in T.
+    """
+    q_f, qd_f, T = split(x)
+    zero = jnp.zeros(3, x.dtype)
+    _, pull = jax.vjp(lambda pos, n, v: _racket_side(pos, n, v, p), zero, zero, zero)
+    a, b, c = pull(w_eq)
+    h_qq, h_qqd = kinematics.racket_hit_curvature(q_f, qd_f, p.params.wam, a, b, c)
+    ball = lambda t: jnp.dot(w_eq, _ball_side(t, p))
+    one = jnp.ones((), x.dtype)
+    h_tt = -jax.jvp(lambda t: jax.jvp(ball, (t,), (one,))[1], (T,), (one,))[1]
+    z7, z1 = jnp.zeros((7, 7), x.dtype), jnp.zeros((7, 1), x.dtype)
+    racket = jnp.block([[h_qq, h_qqd, z1], [h_qqd.T, z7, z1], [z1.T, z1.T, jnp.reshape(h_tt, (1, 1))]])
+    return joint_hessian(x, p, w_in, include_return=True) + racket
