@@ -33,8 +33,10 @@ import jax
 import jax.numpy as jnp
 
 from ttjax.physics import ball as ballmod
+from ttjax.physics import kinematics
 from ttjax.physics import predict as predictmod
-from ttjax.planning.strike import StrikeProblem, effort, hit_state, joint_hessian, limit_constraints
+from ttjax.planning import targets
+from ttjax.planning.strike import HitState, StrikeProblem, effort, hit_state, joint_hessian, limit_constraints, split
 from ttjax.planning.types import PlannerConfig
 
 __all__ = [
@@ -59,10 +61,6 @@ of racket normal, so unscaled these constraints' gradients are ≈ 5× the racke
 activity changes the augmented Lagrangian's curvature by ρ‖∇c‖²: the trust region collapses at each switch."""
 
 
-def _contact(x: jax.Array, p: StrikeProblem):
-    return hit_state(x, p)
-
-
 class _Return(NamedTuple):
     """What the sets (44–49) need of the return flight."""
 
@@ -83,10 +81,10 @@ def _return_vector(ball_pos, vel_out, spin, params):
     )
 
 
-def _return(x: jax.Array, p: StrikeProblem) -> _Return:
-    _, normal, vel, b, bv = _contact(x, p)
-    vel_out = ballmod.racket_contact(bv, p.spin, vel, normal, p.params.ball)
-    r = _return_vector(b, vel_out, p.spin, p.params)
+def _return_of(hs: HitState, p: StrikeProblem) -> _Return:
+    """The return flight after the impact of the hit state ``hs`` (racket contact (16), then the flight)."""
+    vel_out = ballmod.racket_contact(hs.ball_vel, p.spin, hs.racket_vel, hs.racket_normal, p.params.ball)
+    r = _return_vector(hs.ball_pos, vel_out, p.spin, p.params)
     return _Return(r[:2], r[2], r[3], r[4], r[5])
 
 
@@ -106,10 +104,9 @@ def _landing_box(p: StrikeProblem, dtype, edge=0.0, net_line=0.0):
     return lo, hi
 
 
-def _hit_residual(x: jax.Array, p: StrikeProblem) -> jax.Array:
+def _hit_residual(hs: HitState, p: StrikeProblem) -> jax.Array:
     """Ball centre minus the point one ball radius in front of the racket centre, (3,) m."""
-    pos, normal, _, b, _ = _contact(x, p)
-    return b - (pos + p.params.ball.ball_radius * normal)
+    return hs.ball_pos - (hs.racket_pos + p.params.ball.ball_radius * hs.racket_normal)
 
 
 def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
@@ -124,29 +121,35 @@ def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
     point to the whole court: the margin lives in the constraints only, so φ_land is zero (and smooth) where
     the solutions lie, on the margin's boundary.
     """
-    rf = _return(x, p)
-    lo, hi = _landing_box(p, x.dtype)
+    hs = hit_state(x, p)
+    return _residuals_of(hs, _return_of(hs, p), p)
+
+
+def _residuals_of(hs: HitState, rf: _Return, p: StrikeProblem) -> jax.Array:
+    """``residuals`` of a hit state and its return flight."""
+    lo, hi = _landing_box(p, hs.ball_pos.dtype)
     land = rf.land
     outside = jnp.maximum(lo - land, 0.0) + jnp.maximum(land - hi, 0.0)  # one side at most is non-zero
-    return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(x, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
+    return jnp.concatenate([jnp.sqrt(2.0 * ALPHA_HIT) * _hit_residual(hs, p), jnp.sqrt(2.0 * ALPHA_LAND) * outside])
 
 
 def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """The hitting condition (42) at its centre: 3 residuals, m."""
-    return _hit_residual(x, p)
+    return _hit_residual(hit_state(x, p), p)
 
 
 def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
-    return jnp.concatenate([_task_inequalities(x, p), limit_constraints(x, p, include_return=True)])
+    hs = hit_state(x, p)
+    return jnp.concatenate([_task_inequalities(_return_of(hs, p), p), limit_constraints(x, p, include_return=True)])
 
 
-def _task_inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
+def _task_inequalities(rf: _Return, p: StrikeProblem) -> jax.Array:
     """The landing set, the net set, landing after the net, and landing at all, scaled by ``TASK_SCALE``."""
-    rf = _return(x, p)
     t = p.params.table
-    edge, net_line, clearance = margins(p, x.dtype)
-    lo, hi = _landing_box(p, x.dtype, edge, net_line)
+    dtype = rf.land.dtype
+    edge, net_line, clearance = margins(p, dtype)
+    lo, hi = _landing_box(p, dtype, edge, net_line)
     land = rf.land
     net_z = rf.net_z - t.z
     r = p.params.ball.ball_radius
@@ -172,12 +175,47 @@ TASKS = 8
 
 
 def lagrangian_hessian(x: jax.Array, p: StrikeProblem, w_eq: jax.Array, w_in: jax.Array) -> jax.Array:
-    """∇²ₓ[(55) + w_eqᵀ(42) + w_inᵀ(44–49, 57–58)] exactly, the solver's ``lagrangian_hessian`` (15, 15): the
-    effort and the joint limits joint by joint (``strike.joint_hessian``), the penalties (50), the hitting set
-    and the landing and net sets through the return flight by one dense forward-over-reverse pass."""
+    """∇²ₓ[(55) + w_eqᵀ(42) + w_inᵀ(44–49, 57–58)] exactly, the solver's ``lagrangian_hessian`` (15, 15).
+
+    The effort and the joint limits joint by joint (``strike.joint_hessian``). The penalties (50), the hitting
+    set and the landing and net sets depend on x only through y = (racket centre, normal, velocity, T) (10,)
+    — the racket's state of (q_f, q̇_f) and the ball's of T — so by the chain rule their Hessian is
+    Jᵀ ∇²_y φ J plus the racket state's own curvature weighted by ∇_y φ: one dense forward-over-reverse
+    pass through the return flight over 10 variables instead of 15, with the flight flown once (not once
+    per term), and the kinematics' second derivatives in closed form (``kinematics.racket_hit_curvature``).
+    """
+    q_f, qd_f, T = split(x)
+    tab = p.table
+    wam = p.params.wam
 
     def task(y):
-        r = residuals(y, p)
-        return 0.5 * jnp.dot(r, r) + jnp.dot(w_eq, equalities(y, p)) + jnp.dot(w_in[:TASKS], _task_inequalities(y, p))
+        pos, normal, vel, t = y[0:3], y[3:6], y[6:9], y[9]
+        b = targets.interpolate(tab.ball_pos, t, tab.dt)
+        bv = targets.interpolate(tab.ball_vel, t, tab.dt)
+        hs = HitState(pos, normal, vel, b, bv)
+        rf = _return_of(hs, p)
+        r = _residuals_of(hs, rf, p)
+        hit = _hit_residual(hs, p)
+        return 0.5 * jnp.dot(r, r) + jnp.dot(w_eq, hit) + jnp.dot(w_in[:TASKS], _task_inequalities(rf, p))
 
-    return joint_hessian(x, p, w_in[TASKS:], include_return=True) + jax.hessian(task)(x)
+    def racket(x):
+        q_f, qd_f, T = split(x)
+        pos, normal, vel = kinematics.racket_hit_state(q_f, qd_f, wam)
+        return jnp.concatenate([pos, p.face * normal, vel, jnp.reshape(T, (1,))])
+
+    def grad_aux(y):
+        g = jax.grad(task)(y)
+        return g, g
+
+    y, jac = racket(x), jax.jacfwd(racket)(x)  # (10,), (10, 15)
+    hess_y, grad_y = jax.jacfwd(grad_aux, has_aux=True)(y)
+    h_qq, h_qqd = kinematics.racket_hit_curvature(q_f, qd_f, wam, grad_y[0:3], p.face * grad_y[3:6], grad_y[6:9])
+    z7, z1 = jnp.zeros((7, 7), x.dtype), jnp.zeros((7, 1), x.dtype)
+    curvature = jnp.concatenate(
+        [
+            jnp.concatenate([h_qq, h_qqd, z1], axis=1),
+            jnp.concatenate([h_qqd.T, z7, z1], axis=1),
+            jnp.zeros((1, 15), x.dtype),
+        ]
+    )
+    return joint_hessian(x, p, w_in[TASKS:], include_return=True) + jac.T @ hess_y @ jac + curvature
