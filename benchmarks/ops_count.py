@@ -56,9 +56,12 @@ def _callee(line: str, key: str) -> list[str]:
     return [] if m is None else [c.strip().lstrip("%") for c in m.group(1).split(",")]
 
 
-def count(comps: dict[str, list[str]], name: str, whiles: list | None = None, inner: bool = False) -> int:
+def count(
+    comps: dict[str, list[str]], name: str, whiles: list | None = None, inner: bool = False, outer: bool = False
+) -> int:
     """Ops executed by one pass through computation ``name`` (see the module doc); ``inner``: a fusion
-    counts the instructions it fuses instead of one."""
+    counts the instructions it fuses instead of one; loops of a known trip count (``fori_loop``) count
+    that many passes, except with ``outer`` (then every loop counts one pass)."""
     total = 0
     for line in comps[name]:
         m = _OPCODE.search(line)
@@ -66,7 +69,10 @@ def count(comps: dict[str, list[str]], name: str, whiles: list | None = None, in
         if op in FREE:
             continue
         if op == "while":
-            body = sum(count(comps, _callee(line, k)[0], whiles, inner) for k in ("body", "condition"))
+            body = sum(count(comps, _callee(line, k)[0], whiles, inner, outer) for k in ("body", "condition"))
+            trips = re.search(r'"known_trip_count":\{"n":"(\d+)"', line)
+            if trips is not None and not outer:  # a loop of known length (fori_loop) inside the counted pass
+                body *= int(trips.group(1))
             if whiles is not None:
                 whiles.append(body)
             total += body
@@ -74,11 +80,11 @@ def count(comps: dict[str, list[str]], name: str, whiles: list | None = None, in
             branches = _callee(line, "branch_computations") or (
                 _callee(line, "true_computation") + _callee(line, "false_computation")
             )
-            total += 1 + max(count(comps, b, whiles, inner) for b in branches)
+            total += 1 + max(count(comps, b, whiles, inner, outer) for b in branches)
         elif op == "call":
-            total += count(comps, _callee(line, "to_apply")[0], whiles, inner)
+            total += count(comps, _callee(line, "to_apply")[0], whiles, inner, outer)
         elif op == "fusion" and inner:
-            total += count(comps, _callee(line, "calls")[0], None, inner)
+            total += count(comps, _callee(line, "calls")[0], None, inner, outer)
         else:
             total += 1
     return total

@@ -17,6 +17,7 @@ from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ttjax.params import BallParams, Params, TableParams
 from ttjax.physics.ball import Integrator, as_spin, court_side, on_table, racket_contact, step_rk4, stepper
@@ -234,18 +235,24 @@ def flight_for(pos, vel, spin, duration, ball: BallParams, steps: int):
     return jax.lax.fori_loop(0, steps, lambda _, s: step_rk4(s[0], s[1], spin, h, ball), (pos, vel))
 
 
-def _time_to_plane(pos, vel, spin, ball: BallParams, axis: int, level, t0, steps: int, newton: int):
-    """Flight time at which coordinate ``axis`` reaches ``level``: Newton's method on the flight duration.
+def _time_to_plane(pos, vel, spin, ball: BallParams, axis, level, t0, steps: int, newton: int):
+    """Flight times at which coordinate ``axis`` reaches ``level``: Newton's method on the flight duration.
 
     Each iterate flies the whole duration with ``steps`` RK4 steps (so the event time is a smooth function
     of the initial state: no step boundaries at all) and corrects by the coordinate's rate, the velocity.
-    Returns (t, pos, vel) at the event.
+    Several events of one flight at once: ``axis`` a tuple of k static axes, ``level`` and ``t0`` (..., k),
+    pos, vel, spin (..., 3); the k flights run side by side in one loop (the same arithmetic, a k-wide
+    state: per-op costs, not widths, dominate a small flight). Returns (t (..., k), pos, vel (..., k, 3)).
     """
+    pick = jnp.asarray(np.equal.outer(np.asarray(axis), np.arange(3)))  # (k, 3): the event's coordinate
+    at = lambda a: jnp.sum(jnp.where(pick, a, 0.0), axis=-1)  # a[..., i, axis[i]], exactly
+    wide = lambda a: jnp.broadcast_to(a[..., None, :], (*a.shape[:-1], len(axis), 3))
+    pos, vel, spin = wide(pos), wide(vel), wide(spin)
     t = t0
     for _ in range(newton):
         x, v = flight_for(pos, vel, spin, t, ball, steps)
-        rate = v[..., axis]
-        t = t - (x[..., axis] - level) / jnp.where(jnp.abs(rate) > 1e-6, rate, -1.0)
+        rate = at(v)
+        t = t - (at(x) - level) / jnp.where(jnp.abs(rate) > 1e-6, rate, -1.0)
         t = jnp.clip(t, 1e-3, 5.0)
     x, v = flight_for(pos, vel, spin, t, ball, steps)
     return t, x, v
@@ -305,15 +312,21 @@ def return_events(
     vy = vel_out[..., 1]
     heads_net = vy * (table.y_net - ball_pos[..., 1]) > 0
     t_net0 = jnp.where(heads_net, (table.y_net - ball_pos[..., 1]) / jnp.where(heads_net, vy, 1.0), 1.0)
-    t_net, x_net, v_net = _time_to_plane(ball_pos, vel_out, spin, bp, 1, table.y_net, t_net0, steps, newton)
-    net_ok = heads_net & (jnp.abs(x_net[..., 1] - table.y_net) < 1e-3)
 
     # table-top plane, descending root of z0 + vz t − g t²/2 = top
     vz, dz = vel_out[..., 2], ball_pos[..., 2] - top
     disc = vz * vz + 2.0 * g * dz
     has_root = disc > 0
     t_land0 = jnp.where(has_root, (vz + jnp.sqrt(jnp.where(has_root, disc, 1.0))) / g, 1.0)
-    t_land, x_land, v_land = _time_to_plane(ball_pos, vel_out, spin, bp, 2, top, t_land0, steps, newton)
+
+    # both events by one Newton iteration on two flights side by side
+    level = jnp.stack([jnp.full_like(t_net0, table.y_net), jnp.full_like(t_land0, top)], -1)
+    t, x, v = _time_to_plane(
+        ball_pos, vel_out, spin, bp, (1, 2), level, jnp.stack([t_net0, t_land0], -1), steps, newton
+    )
+    t_net, x_net, v_net = t[..., 0], x[..., 0, :], v[..., 0, :]
+    t_land, x_land, v_land = t[..., 1], x[..., 1, :], v[..., 1, :]
+    net_ok = heads_net & (jnp.abs(x_net[..., 1] - table.y_net) < 1e-3)
     land_ok = has_root & (jnp.abs(x_land[..., 2] - top) < 1e-3) & (v_land[..., 2] < 0)
 
     net = Event(net_ok, t_net, x_net, v_net)
