@@ -86,10 +86,10 @@ def _rotate(rot: Array, v: Array) -> Array:
     return rot[..., :, 0] * v[0] + rot[..., :, 1] * v[1] + rot[..., :, 2] * v[2]
 
 
-def _turn(rot: Array, pattern: str, qi: Array) -> Array:
+def _turn(rot: Array, pattern: str, c: Array, s: Array) -> Array:
     """rot @ A_i Rz(qi), (..., 3, 3): the rotation of one joint transform (docs/robot.md#chain table; ``_PATTERNS``)
-    applied to the columns of rot, with the structural zeros of A_i Rz(qi) skipped."""
-    c, s = jnp.cos(qi)[..., None], jnp.sin(qi)[..., None]
+    applied to the columns of rot, with the structural zeros of A_i Rz(qi) skipped; c, s = cos qi, sin qi (...)."""
+    c, s = c[..., None], s[..., None]
     x, y, z = rot[..., :, 0], rot[..., :, 1], rot[..., :, 2]
     if pattern == "z":  # Rz(q): columns (c, s, 0), (−s, c, 0), (0, 0, 1)
         cols = (c * x + s * y, c * y - s * x, z)
@@ -133,9 +133,12 @@ def link_frames(q: Array, wam: WAMParams | None = None) -> tuple[Array, Array]:
     rot = jnp.broadcast_to(jnp.diag(jnp.array([1.0, -1.0, -1.0], q.dtype)), (*batch, 3, 3))
     pos = jnp.zeros((*batch, 3), q.dtype)
     positions, rotations = [pos], [rot]
+    # all joints' cos and sin as two 7-wide ops: per joint, XLA's fusion recomputes them in every consumer
+    # (39 cosines for 7 joints in the racket state and its Jacobians), and each is a polynomial per element
+    cos, sin = jnp.cos(q), jnp.sin(q)
     for i, (pattern, offset) in enumerate(zip(_PATTERNS, _joint_offsets(wam, q.dtype), strict=True)):
         pos = pos + _rotate(rot, offset)
-        rot = _turn(rot, pattern, q[..., i])
+        rot = _turn(rot, pattern, cos[..., i], sin[..., i])
         positions.append(pos)
         rotations.append(rot)
     # The racket frame keeps the wrist orientation (identity rotation) and sits racket_offset along its z.
