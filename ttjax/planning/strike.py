@@ -151,14 +151,19 @@ def joint_hessian(x: jax.Array, p: StrikeProblem, w_limits: jax.Array, include_r
     data = (p.q0, p.qd0, p.q_rest, p.weights, wam.q_min, wam.q_max, wam.qd_max, wam.qdd_max)
     hess = jax.jacfwd(jax.jacfwd(one_joint))
     b = jax.vmap(hess, in_axes=(0,) * 9 + (1,))(u, *map(vec, data), w)  # (7, 3, 3)
-    diag = lambda v: jnp.eye(7, dtype=dtype) * v
-    return jnp.block(
-        [
-            [diag(b[:, 0, 0]), diag(b[:, 0, 1]), b[:, 0, 2, None]],
-            [diag(b[:, 1, 0]), diag(b[:, 1, 1]), b[:, 1, 2, None]],
-            [b[None, :, 2, 0], b[None, :, 2, 1], jnp.sum(b[:, 2, 2]).reshape(1, 1)],
-        ]
-    )
+    return _assemble(b)
+
+
+def _assemble(b: jax.Array) -> jax.Array:
+    """The (15, 15) Hessian of x = (q_f, q̇_f, T) from the joints' 3 × 3 blocks b (7, 3, 3) on (q_f,i, q̇_f,i, T):
+    the (q_f, q̇_f) part is four diagonal 7 × 7 blocks (one broadcast product with the identity, no
+    per-block assembly), the T row and column the blocks' third row, (T, T) their sum."""
+    eye = jnp.eye(7, dtype=b.dtype)
+    qq = (jnp.transpose(b[:, :2, :2], (1, 0, 2))[..., None] * eye[None, :, None, :]).reshape(14, 14)  # δ_ij b_i[a, c]
+    t_col = jnp.swapaxes(b[:, :2, 2], 0, 1).reshape(14, 1)  # (q_f, q̇_f) order: a-major
+    t_row = jnp.swapaxes(b[:, 2, :2], 0, 1).reshape(1, 14)
+    tt = jnp.sum(b[:, 2, 2]).reshape(1, 1)
+    return jnp.concatenate([jnp.concatenate([qq, t_col], axis=1), jnp.concatenate([t_row, tt], axis=1)], axis=0)
 
 
 def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:
