@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from ttjax.optim.batch import solve_many
-from ttjax.optim.constrained import Multipliers, Solution, SolverConfig, Status, solve
+from ttjax.optim.constrained import Multipliers, Part, Solution, SolverConfig, Status, solve
+from ttjax.optim.evaluation import problem_functions
 
 CONFIG = SolverConfig(max_iterations=100, grad_tol=1e-10, feasibility_tol=1e-10)
 INF = np.inf
@@ -472,3 +473,28 @@ def test_a_supplied_lagrangian_hessian_gives_the_dense_solve():
     with pytest.raises(ValueError, match="lagrangian_hessian: must return an"):
         wrong = lambda x, a, w_eq, w_in: jnp.eye(3)
         solve(small_objective, SMALL_X0, SMALL_TARGET, lagrangian_hessian=wrong, **SMALL_KW)
+
+
+def test_parts_of_one_function_give_the_separate_solve_from_one_call():
+    """``Part``s of one function that computes the residuals, equalities and inequalities together solve the
+    problem of the separate callables exactly, and the solver's evaluation calls that function once (not
+    once per part), so work shared by the parts is done once; alone, a part is its vector."""
+    calls = []
+
+    def vectors(x, a):
+        calls.append(x)  # counted while the solver's functions are traced
+        return jnp.array([0.1 * (x[0] - x[1])]), SMALL_KW["eq"](x, a), SMALL_KW["ineq"](x, a)
+
+    parts = dict(residuals=Part(vectors, 0), eq=Part(vectors, 1), ineq=Part(vectors, 2))
+    separate = dict(residuals=lambda x, a: vectors(x, a)[0], eq=SMALL_KW["eq"], ineq=SMALL_KW["ineq"])
+    config = SMALL_KW["config"]
+    want = solve(small_objective, SMALL_X0, SMALL_TARGET, **separate, config=config)
+    got = solve(small_objective, SMALL_X0, SMALL_TARGET, **parts, config=config)
+    assert int(got.status) == Status.CONVERGED and int(got.iterations) == int(want.iterations)
+    for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    calls.clear()
+    _, fres, _, _ = problem_functions(small_objective, parts["eq"], parts["ineq"], parts["residuals"], None, float)
+    r, h, g = jax.eval_shape(fres, SMALL_X0)
+    assert len(calls) == 1 and (r.shape, h.shape, g.shape) == ((1,), (1,), (2,))
+    np.testing.assert_array_equal(parts["ineq"](SMALL_X0, None), SMALL_KW["ineq"](SMALL_X0, None))

@@ -15,7 +15,17 @@ from typing import Any, NamedTuple
 
 import jax
 
-__all__ = ["Status", "SolverConfig", "HESSIANS", "Multipliers", "Solution", "Objective", "Constraint", "Hessian"]
+__all__ = [
+    "Status",
+    "SolverConfig",
+    "HESSIANS",
+    "Multipliers",
+    "Solution",
+    "Objective",
+    "Constraint",
+    "Hessian",
+    "Part",
+]
 
 Objective = Callable[[jax.Array, Any], jax.Array]
 """f(x, args) → scalar."""
@@ -24,6 +34,21 @@ Constraint = Callable[[jax.Array, Any], jax.Array]
 Hessian = Callable[[jax.Array, Any, jax.Array, jax.Array], jax.Array]
 """H(x, args, w_eq, w_in) → (n, n): the exact Hessian ∇²ₓ[f + ½‖r‖² + w_eqᵀc_eq + w_inᵀc_in] of a problem's
 Lagrangian at x with the weights w (``ttjax.optim.evaluation.evaluate_supplied``)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """One vector of a function that computes a problem's residuals, equalities and inequalities together,
+    ``vectors(x, args) → (r, c_eq, c_in)``: pass ``Part(vectors, 0)``, ``Part(vectors, 1)`` and
+    ``Part(vectors, 2)`` as ``residuals``, ``eq`` and ``ineq`` and the solver calls ``vectors`` once per
+    evaluation, so the three share their work (e.g. one return flight for a penalty and a constraint; XLA
+    does not merge the loops of separate calls). Called alone, a part is its vector (a ``Constraint``)."""
+
+    vectors: Callable[[jax.Array, Any], tuple]
+    index: int
+
+    def __call__(self, x: jax.Array, args: Any) -> jax.Array:
+        return self.vectors(x, args)[self.index]
 
 
 class Status(enum.IntEnum):

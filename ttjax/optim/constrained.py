@@ -78,6 +78,7 @@ from ttjax.optim.config import (
     Hessian,
     Multipliers,
     Objective,
+    Part,
     Solution,
     SolverConfig,
     Status,
@@ -102,6 +103,7 @@ __all__ = [
     "Objective",
     "Constraint",
     "Hessian",
+    "Part",
     "solve",
     "init",
     "run",
@@ -310,7 +312,8 @@ def solve(
       args: any pytree of data passed to the callables (e.g. the ball's strike problem).
       eq: c_eq(x, args) → (m_eq,), or None.
       ineq: c_in(x, args) → (m_in,), ≤ 0 when satisfied, or None.
-      residuals: r(x, args) → (m_r,), least-squares terms added to the objective as ½‖r‖², or None. With
+      residuals: r(x, args) → (m_r,), least-squares terms added to the objective as ½‖r‖², or None.
+        (residuals, eq and ineq may be ``Part``s of one function that computes all three at once.) With
         ``config.hessian="structured"`` they get Gauss–Newton curvature: put the expensive, nearly
         zero-residual penalty terms here and keep ``objective`` cheap to differentiate twice.
       lagrangian_hessian: H(x, args, w_eq, w_in) → (n, n), the exact Hessian ∇²ₓ[f + ½‖r‖² + w_eqᵀc_eq +

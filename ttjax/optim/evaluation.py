@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ttjax.optim.config import Hessian
+from ttjax.optim.config import Hessian, Part
 from ttjax.optim.lagrangian import mm, weights
 
 __all__ = [
@@ -52,7 +52,9 @@ class Point(NamedTuple):
 
 
 def problem_functions(objective, eq, ineq, residuals, args, dtype):
-    """f, (r, c_eq, c_in), their union fc and the merit's values (f + ½‖r‖², c_eq, c_in), for ``args``."""
+    """f, (r, c_eq, c_in), their union fc and the merit's values (f + ½‖r‖², c_eq, c_in), for ``args``.
+
+    r, c_eq and c_in that are ``Part``s of one function are computed by one call of it."""
 
     def fobj(x):
         f = jnp.asarray(objective(x, args), dtype)
@@ -60,8 +62,13 @@ def problem_functions(objective, eq, ineq, residuals, args, dtype):
             raise ValueError(f"objective: must return a scalar, got shape {f.shape}")
         return f
 
+    given = [fn for fn in (residuals, eq, ineq) if fn is not None]
+    shared = bool(given) and all(isinstance(fn, Part) and fn.vectors is given[0].vectors for fn in given)
+
     def fres(x):
-        vec = lambda fn: jnp.zeros(0, dtype) if fn is None else jnp.atleast_1d(jnp.asarray(fn(x, args), dtype))
+        out = given[0].vectors(x, args) if shared else None  # parts of one function: one call for all
+        call = (lambda fn: out[fn.index]) if shared else (lambda fn: fn(x, args))
+        vec = lambda fn: jnp.zeros(0, dtype) if fn is None else jnp.atleast_1d(jnp.asarray(call(fn), dtype))
         r, h, g = vec(residuals), vec(eq), vec(ineq)
         if r.ndim != 1 or h.ndim != 1 or g.ndim != 1:
             raise ValueError(f"residuals/eq/ineq: must return vectors, got shapes {r.shape}, {h.shape}, {g.shape}")

@@ -47,9 +47,9 @@ PROBLEMS = {
     "focused": (focused.objective, None, focused.equalities, focused.inequalities, focused.lagrangian_hessian),
     "defensive": (
         defensive.objective,
-        defensive.residuals,
-        defensive.equalities,
-        defensive.inequalities,
+        constrained.Part(defensive.vectors, 0),  # residuals, equalities, inequalities: one flight for all three
+        constrained.Part(defensive.vectors, 1),
+        constrained.Part(defensive.vectors, 2),
         defensive.lagrangian_hessian,
     ),
 }

@@ -43,6 +43,7 @@ __all__ = [
     "objective",
     "residuals",
     "equalities",
+    "vectors",
     "inequalities",
     "lagrangian_hessian",
     "margins",
@@ -114,6 +115,15 @@ def objective(x: jax.Array, p: StrikeProblem) -> jax.Array:
     return effort(x, p)
 
 
+def vectors(x: jax.Array, p: StrikeProblem) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(``residuals``, ``equalities``, ``inequalities``) from one hit state and one return flight: the solver's
+    evaluation of all three (``constrained.Part``; separately, each flies the return again)."""
+    hs = hit_state(x, p)
+    rf = _return_of(hs, p)
+    ineq = jnp.concatenate([_task_inequalities(rf, p), limit_constraints(x, p, include_return=True)])
+    return _residuals_of(hs, rf, p), _hit_residual(hs, p), ineq
+
+
 def residuals(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """(50)'s penalties as least-squares terms: ½‖r‖² = α_hit φ_hit + α_land φ_land, (5,).
 
@@ -140,8 +150,7 @@ def equalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
 
 def inequalities(x: jax.Array, p: StrikeProblem) -> jax.Array:
     """Landing set (47–49), net set (44–46), landing after the net, and joint limits; ≤ 0 when met."""
-    hs = hit_state(x, p)
-    return jnp.concatenate([_task_inequalities(_return_of(hs, p), p), limit_constraints(x, p, include_return=True)])
+    return vectors(x, p)[2]
 
 
 def _task_inequalities(rf: _Return, p: StrikeProblem) -> jax.Array:
