@@ -1,13 +1,20 @@
 """HLO ops of one solver iteration of the Focused and Defensive Players, per piece (not a test).
 
-XLA:CPU spends a roughly fixed time per executed op (a fusion, a library call, a copy: ≈ 0.15 µs each), so
-the time of a small solver iteration is nearly proportional to how many it executes. This compiles the
-pieces of one iteration for a ball-gun ball, and the whole solve, and counts the ops of each optimised
-program (``jit(f).lower(...).compile().as_text()``): fusions and library calls count one, a ``call`` its
-callee, a ``conditional`` its larger branch, a ``while`` the ops of one pass through its body (and
-condition); parameters, constants, tuples and bitcasts count nothing.
+On XLA:CPU the time of a small solver iteration grows with the number of ops it executes, the program's
+size with the ops it holds (and its compile time with both). This compiles the pieces of one iteration
+for a ball-gun ball (the evaluation the player's solver uses, the values alone, the supplied Hessian) and
+the whole solve, and counts the optimised programs' ops (``jit(f).lower(...).compile().as_text()``):
 
-    python benchmarks/ops_count.py [--players focused,defensive] [--side centre]
+* thunks: executed ops, a fusion or library call counting one;
+* instructions: executed HLO instructions, the fused ones counted one by one;
+* size: instructions in the program, every loop body once.
+
+A ``call`` counts its callee, a ``conditional`` its larger branch, a ``while`` one pass through its body
+and condition, times its trip count where XLA knows it (``fori_loop``s inside an iteration), except for
+size; parameters, constants, tuples and bitcasts count nothing. "one iteration" is the solver's while body.
+Uses public names only, so it runs on an older checkout too (``PYTHONPATH``).
+
+    python benchmarks/ops_count.py [--players focused,defensive] [--side centre] [--time]
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import argparse
 import re
 import time
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +32,7 @@ from ttjax.constants import GUN_SIDES, INIT_POSTURES
 from ttjax.optim import evaluation
 from ttjax.optim.lagrangian import weights
 from ttjax.params import Params
-from ttjax.planning import pipeline, strike
+from ttjax.planning import pipeline, targets
 from ttjax.planning.types import PlannerConfig, StrikeRequest
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after-all"}
@@ -56,9 +64,7 @@ def _callee(line: str, key: str) -> list[str]:
     return [] if m is None else [c.strip().lstrip("%") for c in m.group(1).split(",")]
 
 
-def count(
-    comps: dict[str, list[str]], name: str, whiles: list | None = None, inner: bool = False, outer: bool = False
-) -> int:
+def count(comps: dict[str, list[str]], name: str, inner: bool = False, outer: bool = False) -> int:
     """Ops executed by one pass through computation ``name`` (see the module doc); ``inner``: a fusion
     counts the instructions it fuses instead of one; loops of a known trip count (``fori_loop``) count
     that many passes, except with ``outer`` (then every loop counts one pass)."""
@@ -69,22 +75,20 @@ def count(
         if op in FREE:
             continue
         if op == "while":
-            body = sum(count(comps, _callee(line, k)[0], whiles, inner, outer) for k in ("body", "condition"))
+            body = sum(count(comps, _callee(line, k)[0], inner, outer) for k in ("body", "condition"))
             trips = re.search(r'"known_trip_count":\{"n":"(\d+)"', line)
             if trips is not None and not outer:  # a loop of known length (fori_loop) inside the counted pass
                 body *= int(trips.group(1))
-            if whiles is not None:
-                whiles.append(body)
             total += body
         elif op == "conditional":
             branches = _callee(line, "branch_computations") or (
                 _callee(line, "true_computation") + _callee(line, "false_computation")
             )
-            total += 1 + max(count(comps, b, whiles, inner, outer) for b in branches)
+            total += 1 + max(count(comps, b, inner, outer) for b in branches)
         elif op == "call":
-            total += count(comps, _callee(line, "to_apply")[0], whiles, inner, outer)
+            total += count(comps, _callee(line, "to_apply")[0], inner, outer)
         elif op == "fusion" and inner:
-            total += count(comps, _callee(line, "calls")[0], None, inner, outer)
+            total += count(comps, _callee(line, "calls")[0], inner, outer)
         else:
             total += 1
     return total
@@ -101,80 +105,85 @@ def run_us(exe, args, reps: int = 300) -> float:
     return 1e6 * sorted(times)[reps // 2]
 
 
-def ops(fn, *args) -> tuple[int, int, float, list, list, float]:
-    """(ops of one pass through the compiled entry, the same counting fused instructions, compile s, and
-    both counts of each while body met on the way)."""
+class Counts(NamedTuple):
+    thunks: int  # executed ops, a fusion counting one (loops of known length: per pass)
+    instructions: int  # executed HLO instructions, fused ones counted one by one
+    size: int  # instructions in the program, every loop body once
+    compile_s: float
+
+
+def counts(comps: dict[str, list[str]], name: str, compile_s: float = 0.0) -> Counts:
+    return Counts(
+        count(comps, name), count(comps, name, inner=True), count(comps, name, inner=True, outer=True), compile_s
+    )
+
+
+def compiled(fn, *args):
+    """(the compiled program, its computations, the entry's name, compile s)."""
     start = time.perf_counter()
     exe = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - start
     comps, entry = parse_hlo(exe.as_text())
-    whiles: list = []
-    whiles_inner: list = []
-    n = count(comps, entry, whiles)
-    return n, count(comps, entry, whiles_inner, inner=True), compile_s, whiles, whiles_inner, run_us(exe, args)
+    return exe, comps, entry, compile_s
 
 
 def prepared(side: str, params: Params, config: PlannerConfig):
+    """The planner's prepared problem of one ball-gun ball (``pipeline.prepare``)."""
     from ttjax.bench.plan import gun_batch
 
     pos, vel, w = gun_batch(side, 1, seed=1, params=params)
     q0 = jnp.asarray(INIT_POSTURES[side], pos.dtype)
-    goal = jnp.asarray(pipeline.targets.default_goal(params), pos.dtype)
+    goal = jnp.asarray(targets.default_goal(params), pos.dtype)
     request = StrikeRequest(q0, jnp.zeros(7, pos.dtype), pos[0], vel[0], w[0], goal, jnp.asarray(0.6, pos.dtype), q0)
     return jax.jit(partial(pipeline.prepare, config=config))(request, params)
 
 
-def report(player: str, prep, config: PlannerConfig) -> None:
+def pieces(player: str, prep, config: PlannerConfig) -> dict:
+    """The per-iteration pieces of a player's solve: (function, arguments) by name."""
     call = pipeline.solver_call(player, config)
     p, x = prep.problem, prep.x0
     dtype = x.dtype
-    fobj, fres, fc, values = evaluation.problem_functions(call.objective, call.eq, call.ineq, call.residuals, p, dtype)
+    fns = lambda p: evaluation.problem_functions(call.objective, call.eq, call.ineq, call.residuals, p, dtype)
     h, g = call.eq(x, p), call.ineq(x, p)
-    lam, mu, rho = jnp.zeros_like(h), jnp.zeros_like(g), jnp.asarray(10.0, dtype)
-    w_h, w_g = weights(h, g, lam + 0.1, mu + 0.1, rho)
-    pieces = {
-        "(dispatch: identity)": (lambda x, p: x, (x, p)),
-        "evaluate (supplied)": (
-            lambda x, p, lam, mu: evaluation.evaluate_supplied(
-                evaluation.problem_functions(call.objective, call.eq, call.ineq, call.residuals, p, dtype)[2],
-                call.lagrangian_hessian,
-                p,
-                x,
-                lam,
-                mu,
-                rho,
-            ),
-            (x, p, lam, mu),
-        ),
-        "values": (lambda x, p: evaluation.problem_functions(call.objective, call.eq, call.ineq, call.residuals, p, dtype)[3](x), (x, p)),
-        "jacobians (fc jacfwd)": (lambda x, p: jax.jacfwd(lambda y: evaluation.problem_functions(call.objective, call.eq, call.ineq, call.residuals, p, dtype)[2](y))(x), (x, p)),
+    lam, mu, rho = jnp.full_like(h, 0.1), jnp.full_like(g, 0.1), jnp.asarray(10.0, dtype)
+    w_h, w_g = weights(h, g, lam, mu, rho)
+    if call.config.hessian == "structured":
+        evaluate = lambda x, p: evaluation.evaluate_structured(fns(p)[0], fns(p)[1], x)
+    else:
+        evaluate = lambda x, p: evaluation.evaluate_supplied(fns(p)[2], call.lagrangian_hessian, p, x, lam, mu, rho)
+    return {
+        f"evaluate ({call.config.hessian})": (evaluate, (x, p)),
+        "values": (lambda x, p: fns(p)[3](x), (x, p)),
         "lagrangian_hessian": (call.lagrangian_hessian, (x, p, w_h, w_g)),
-        "joint_hessian": (lambda x, p, w: strike.joint_hessian(x, p, w[-56:]), (x, p, w_g)),
-        "limit_constraints": (strike.limit_constraints, (x, p)),
-        "limit_constraints jacfwd": (jax.jacfwd(strike.limit_constraints), (x, p)),
-        "equalities": (call.eq, (x, p)),
-        "equalities jacfwd": (jax.jacfwd(call.eq), (x, p)),
-        "ineq jacfwd": (jax.jacfwd(call.ineq), (x, p)),
     }
-    print(f"\n{player}")
-    for name, (fn, args) in pieces.items():
-        n, n_in, c, _, _, us = ops(fn, *args)
-        print(f"  {name:28s} {n:6d} ops {n_in:7d} fused-in   compile {c:6.2f} s   run {us:7.1f} µs")
-    n, n_in, c, whiles, whiles_in, _ = ops(lambda prep: pipeline.solve_prepared(prep, player, config), prep)
-    print(f"  {'solve (whole program)':28s} {n:6d} ops {n_in:7d} fused-in   compile {c:6.2f} s")
-    print(f"    while bodies: ops {whiles}, fused-in {whiles_in}")
+
+
+def report(player: str, prep, config: PlannerConfig, timed: bool) -> None:
+    print(f"\n{player}: {'':31s} thunks  instructions    size  compile s" + ("   run µs" if timed else ""))
+    for name, (fn, args) in pieces(player, prep, config).items():
+        exe, comps, entry, compile_s = compiled(fn, *args)
+        c = counts(comps, entry, compile_s)
+        line = f"  {name:38s} {c.thunks:6d} {c.instructions:13d} {c.size:7d} {c.compile_s:10.1f}"
+        print(line + (f" {run_us(exe, args):8.1f}" if timed else ""))
+    exe, comps, entry, compile_s = compiled(lambda prep: pipeline.solve_prepared(prep, player, config), prep)
+    loop = next(line for line in comps[entry] if _OPCODE.search(line) and _OPCODE.search(line).group(1) == "while")
+    body = counts(comps, _callee(loop, "body")[0])
+    whole = counts(comps, entry, compile_s)
+    print(f"  {'solve: one iteration (while body)':38s} {body.thunks:6d} {body.instructions:13d} {body.size:7d}")
+    print(f"  {'solve: whole program':38s} {'':6s} {'':13s} {whole.size:7d} {whole.compile_s:10.1f}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--players", default="focused,defensive")
     parser.add_argument("--side", default="centre", choices=GUN_SIDES)
+    parser.add_argument("--time", action="store_true", help="also time each piece (median µs, with dispatch)")
     args = parser.parse_args()
     jax.config.update("jax_enable_x64", True)
     params, config = Params(), PlannerConfig()
     prep = prepared(args.side, params, config)
     for player in args.players.split(","):
-        report(player, prep, config)
+        report(player, prep, config, args.time)
 
 
 if __name__ == "__main__":
