@@ -14,7 +14,7 @@ from jax import lax
 from ttjax.optim.compact import lane_cond
 from ttjax.optim.config import SolverConfig
 from ttjax.optim.evaluation import Point, point_finite, secant_update
-from ttjax.optim.lagrangian import kkt, merit, mm, model, penalty_cap, weights
+from ttjax.optim.lagrangian import kkt, local_penalty_cap, merit, mm, model, penalty_cap, weights
 from ttjax.optim.trust_region import second_order_correction, trust_region_step
 
 __all__ = ["State", "step"]
@@ -85,7 +85,9 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
     # ... and only while the violation is above the tolerance: a larger ρ then buys nothing and makes the
     # tangential steps fail (a step along the curved constraints of length s costs ρ‖c(x + s)‖² ~ ρκ²s⁴).
-    grow = solved & (viol > config.feasibility_decrease * state.viol_ref) & (viol > 0.1 * config.feasibility_tol)
+    # (Growing down to a tenth of the tolerance took the Defensive Player's ρ to 1e5–1e7 at violations of
+    # 1e-5 and left it crawling along its landing constraints to the iteration budget.)
+    grow = solved & (viol > config.feasibility_decrease * state.viol_ref) & (viol > config.feasibility_tol)
     lam = jnp.where(update, jnp.clip(w_h, -config.multiplier_max, config.multiplier_max), lam)
     mu = jnp.where(update, jnp.minimum(w_g, config.multiplier_max), mu)
     rho = jnp.where(update & grow, jnp.minimum(rho * config.penalty_growth, penalty_cap(config, dtype)), rho)
@@ -166,6 +168,13 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
         jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
     )
     radius = jnp.where(refresh | update | ((predicted <= noise) & accept), state.radius, radius)
+    # A Newton step that lost to the Cauchy step on the piecewise model (it switched inequality pieces that
+    # the quadratic it was solved on does not see, e.g. along negative curvature into the joint limits) says
+    # that the region is too large for that quadratic: halve it to the Newton step, so that the next one is
+    # solved where its quadratic holds. Otherwise an accepted Cauchy step keeps the radius and the iteration
+    # crawls by steepest descent to the budget.
+    discarded = ~refresh & d_ok & ~use_newton
+    radius = jnp.where(discarded, jnp.minimum(radius, 0.5 * jnp.sqrt(mm(s_newton, s_newton))), radius)
     x_scale = 1.0 + jnp.max(jnp.abs(p.x))
     radius = jnp.clip(radius, eps * x_scale, config.max_radius)
     stall = jnp.maximum(config.step_tol, 100.0 * eps) * x_scale  # no progress possible at this precision
@@ -213,6 +222,16 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     stat, viol_kkt, compl = kkt(point, grad, lam, mu, rho, lower, upper)
     converged = (stat <= config.grad_tol) & (viol_kkt <= config.feasibility_tol) & (compl <= config.feasibility_tol)
     converged = converged & ~corrected  # the corrected point's derivatives are not known yet
+    # The Newton multipliers make the step one of stabilised SQP with regularisation δ = 1/ρ, which converges
+    # only linearly at a fixed δ (by ≈ 0.8 a step at ρ = 10 on Focused Player balls, whose forced multiplier
+    # updates then undid the progress every max_inner steps) and superlinearly with δ of the order of the KKT
+    # residual r (Hager 1999, Wright 2002): after a Newton step raise ρ to 1/r, by at most ``penalty_growth``
+    # a step, and only as far as the stationarity test can still see grad_tol through ρ × the rounding of
+    # the constraints (``local_penalty_cap``).
+    residual = jnp.maximum(jnp.maximum(stat, viol_kkt), compl)
+    rho_local = jnp.minimum(1.0 / jnp.maximum(residual, jnp.finfo(dtype).tiny), config.penalty_growth * rho)
+    rho_local = jnp.minimum(rho_local, local_penalty_cap(config, dtype))
+    rho = jnp.where(newton_step & ~converged, jnp.maximum(rho, rho_local), rho)
     bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
     return State(
         point=point,

@@ -15,7 +15,7 @@ from jax import lax
 
 from ttjax.optim.config import SolverConfig
 
-__all__ = ["mm", "penalty_cap", "weights", "merit", "model", "kkt"]
+__all__ = ["mm", "penalty_cap", "local_penalty_cap", "weights", "merit", "model", "kkt"]
 
 
 def mm(a, b):
@@ -26,6 +26,14 @@ def mm(a, b):
 def penalty_cap(config: SolverConfig, dtype) -> float:
     """ρ ≤ min(penalty_max, 1/√eps): beyond, ρ·(rounding of c) swamps the stationarity test."""
     return min(config.penalty_max, float(jnp.finfo(dtype).eps) ** -0.5)
+
+
+def local_penalty_cap(config: SolverConfig, dtype) -> float:
+    """The largest ρ the local (stabilised-SQP) phase raises the penalty to: grad_tol / √eps, where ρ times
+    a rounding of the constraints of √eps would reach the stationarity tolerance (6.7e3 at the planners'
+    grad_tol = 1e-4 in float64; below the initial ρ, i.e. no raise, at grad_tol = 1e-10 or in float32),
+    and at most ``penalty_cap``."""
+    return min(penalty_cap(config, dtype), config.grad_tol * float(jnp.finfo(dtype).eps) ** -0.5)
 
 
 def weights(h, g, lam, mu, rho):
