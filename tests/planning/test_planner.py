@@ -1,11 +1,14 @@
 """Strike planning: constraints met by solved plans, statuses of invalid balls, batching, warm starts."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import ttjax
+from ttjax.bench.plan import gun_batch
 from ttjax.compilation import count_compilations
 from ttjax.physics import ball, kinematics
 from ttjax.physics import predict as predictmod
@@ -118,6 +121,42 @@ def defensive_batch():
     vel = jnp.stack([BALL_A[1], BALL_B[1], BALL_A[1], BALL_B[1]])
     pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
     return pl, verify_plan(pl, pos, vel, None, P)
+
+
+@functools.cache
+def _centre_gun_balls():
+    """``ttjax bench plan``'s success balls of the centre gun (seed 3, 100 balls, 0.2 s after launch), whose
+    robot posture is ``Q_CENTRE``."""
+    pos, vel, _ = gun_batch("centre", 100, 3)
+    return pos, vel
+
+
+FOCUSED_SLOW_BALLS = [57, 71, 3, 14, 24, 39]
+"""Centre-gun balls (``_centre_gun_balls``) whose Focused plan ended at the budget (80) before the solver's
+trust region shrank when the Newton step lost to the Cauchy step and its penalty rose to the KKT residual's
+inverse after Newton steps (issue 10): 57, 71 INFEASIBLE, the others MAX_ITERATIONS."""
+DEFENSIVE_SLOW_BALLS = [13, 28, 47, 60]
+"""The same for the Defensive Player (budget 150; 47 INFEASIBLE, the others MAX_ITERATIONS), whose penalty
+grew to 1e4–1e5 at violations below the tolerance."""
+
+
+def test_focused_balls_that_hit_the_budget_converge(focused_batch):
+    """Issue 10: these balls now end CONVERGED, well inside the budget, and are returned when executed.
+    Six balls: the shapes of ``focused_batch``, so its compiled planner is reused."""
+    pos, vel = (a[np.array(FOCUSED_SLOW_BALLS)] for a in _centre_gun_balls())
+    pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", t_land=jnp.full(len(FOCUSED_SLOW_BALLS), 0.6))
+    assert np.all(np.asarray(pl.status) == PlanStatus.CONVERGED), (pl.status, pl.iterations)
+    assert int(jnp.max(pl.iterations)) < PlannerConfig().solver.max_iterations
+    assert np.all(np.asarray(verify_plan(pl, pos, vel, None, P).outcome) == Outcome.RETURNED)
+
+
+def test_defensive_balls_that_hit_the_budget_converge(defensive_batch):
+    """As above for the Defensive Player (four balls: the shapes of ``defensive_batch``)."""
+    pos, vel = (a[np.array(DEFENSIVE_SLOW_BALLS)] for a in _centre_gun_balls())
+    pl = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="defensive")
+    assert np.all(np.asarray(pl.status) == PlanStatus.CONVERGED), (pl.status, pl.iterations)
+    assert int(jnp.max(pl.iterations)) < PlannerConfig().defensive_iterations
+    assert np.all(np.asarray(verify_plan(pl, pos, vel, None, P).outcome) == Outcome.RETURNED)
 
 
 def test_defensive_plan_lands_on_the_opponents_court(defensive_batch):
