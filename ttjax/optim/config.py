@@ -66,8 +66,10 @@ class SolverConfig:
       check_args: a NaN anywhere in the floating-point leaves of ``args`` makes the problem INVALID (turn
         off for args that legitimately hold NaN, e.g. as padding).
       newton_multipliers: after an accepted interior Newton step, move the multipliers to those of the
-        step's linearised KKT system, λ + ρ(c + J s) (stabilised SQP), without waiting for an inner solve.
-        Much faster on the strike problems (curved, rank-deficient racket constraints).
+        step's linearised KKT system, λ + ρ(c + J s) (stabilised SQP), without waiting for an inner solve,
+        and raise ρ towards the inverse of the KKT residual (``lagrangian.local_penalty_cap``), so that the
+        local iteration converges superlinearly. Much faster on the strike problems (curved,
+        rank-deficient racket constraints).
       hessian: curvature of the subproblem. "exact": ∇²(f + ½‖r‖² + wᵀc) by forward-over-reverse autodiff
         (about n gradients per iteration). "structured": the objective's own Hessian ∇²f exactly (it is
         cheap: the strike effort is a quadratic), the Gauss–Newton term J_rᵀJ_r of the least-squares

@@ -26,7 +26,9 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
   μ + ρ(c + ∇c s) > 0. The step is solved on the piece at s = 0 and, when it lands on another, once more
   on the piece it lands on (the better of the two by the exact piecewise model, which also gives the
   predicted decrease), which keeps large penalties from shrinking the region to a crawl along nearly
-  active constraints (the Defensive Player's landing and net sets). Optionally, a rejected Newton step is
+  active constraints (the Defensive Player's landing and net sets). When even that step loses to the
+  projected Cauchy step on the piecewise model, the region is halved to the Newton step's length: the
+  quadratic it was solved on does not hold out to the radius. Optionally, a rejected Newton step is
   retried once with a second-order correction of the constraints (``SolverConfig.second_order_correction``),
   for strongly curved constraints.
 * Bounds (projected Newton): variables at a bound whose gradient points outwards are held; variables the
@@ -35,10 +37,13 @@ Method: augmented Lagrangian (Powell–Hestenes–Rockafellar) with a trust-regi
 * The multipliers are updated (λ ← λ + ρ c_eq, μ ← max(0, μ + ρ c_in)) as soon as the inner stationarity
   has dropped by ``inner_rtol`` since the last update, or after ``max_inner`` steps; the penalty grows by
   ``penalty_growth`` when, after a real inner solve, the violation did not shrink by
-  ``feasibility_decrease``. In addition, every accepted interior Newton step moves the multipliers to
-  those of its linearised KKT system, λ + ρ(c_eq + J_eq s) (the stabilised-SQP update), so near the
-  solution the iteration is a primal-dual Newton method with superlinear convergence at moderate ρ, also
-  when the equality Jacobian is rank-deficient (a 3-vector racket normal for a 2-dof direction). Updates
+  ``feasibility_decrease`` and is still above ``feasibility_tol``. In addition, every accepted interior
+  Newton step moves the multipliers to those of its linearised KKT system, λ + ρ(c_eq + J_eq s) (the
+  stabilised-SQP update, regularisation δ = 1/ρ), and raises ρ towards 1/r, r the KKT residual at the new
+  point (at most ``penalty_growth``× a step, at most grad_tol/√eps: ``lagrangian.local_penalty_cap``), so
+  near the solution the iteration is a primal-dual Newton method with δ ~ r and converges superlinearly,
+  also when the equality Jacobian is rank-deficient (a 3-vector racket normal for a 2-dof direction); at a
+  fixed δ it converges only linearly. Updates
   are folded into the next step (the constraint-curvature part of the Hessian is one step old there; if
   that step fails, the point is re-evaluated rather than the region shrunk), so an iteration costs one
   derivative evaluation and one or two n × n eigendecompositions.
