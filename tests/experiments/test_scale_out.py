@@ -8,6 +8,7 @@ one-device program instead of compiling it."""
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -139,7 +140,7 @@ def _counting_task(calls: Path, kill_chunk: int | None = None):
         n = len(list(calls.glob(f"chunk{k}-*")))
         (calls / f"chunk{k}-{n}").touch()
         if k == kill_chunk and n == 0:
-            os._exit(1)
+            os.kill(os.getpid(), signal.SIGKILL)
         return chunk_task(cfg, k, chunk, settings, devices)
 
     return task

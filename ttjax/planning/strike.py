@@ -26,6 +26,7 @@ __all__ = [
     "segments",
     "limit_constraints",
     "joint_hessian",
+    "racket_curvature",
     "effort",
     "bounds",
     "hitting_window",
@@ -164,6 +165,22 @@ def _assemble(b: jax.Array) -> jax.Array:
     t_row = jnp.swapaxes(b[:, 2, :2], 0, 1).reshape(1, 14)
     tt = jnp.sum(b[:, 2, 2]).reshape(1, 1)
     return jnp.concatenate([jnp.concatenate([qq, t_col], axis=1), jnp.concatenate([t_row, tt], axis=1)], axis=0)
+
+
+def racket_curvature(h_qq: jax.Array, h_qqd: jax.Array, h_tt: jax.Array | float = 0.0) -> jax.Array:
+    """The (15, 15) Hessian in x = (q_f, q̇_f, T) of a function of the racket state (q_f, q̇_f) and of T
+    separately: its (q_f, q_f) block h_qq, its (q_f, q̇_f) block h_qqd (the racket velocity J(q_f) q̇_f is
+    affine in q̇_f, so the (q̇_f, q̇_f) block is zero) and its (T, T) entry h_tt."""
+    dtype = h_qq.dtype
+    z7, z1 = jnp.zeros((7, 7), dtype), jnp.zeros((7, 1), dtype)
+    tt = jnp.reshape(jnp.asarray(h_tt, dtype), (1, 1))
+    return jnp.concatenate(
+        [
+            jnp.concatenate([h_qq, h_qqd, z1], axis=1),
+            jnp.concatenate([h_qqd.T, z7, z1], axis=1),
+            jnp.concatenate([z1.T, z1.T, tt], axis=1),
+        ]
+    )
 
 
 def bounds(p: StrikeProblem) -> tuple[jax.Array, jax.Array]:

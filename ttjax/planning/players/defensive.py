@@ -36,7 +36,16 @@ from ttjax.physics import ball as ballmod
 from ttjax.physics import kinematics
 from ttjax.physics import predict as predictmod
 from ttjax.planning import targets
-from ttjax.planning.strike import HitState, StrikeProblem, effort, hit_state, joint_hessian, limit_constraints, split
+from ttjax.planning.strike import (
+    HitState,
+    StrikeProblem,
+    effort,
+    hit_state,
+    joint_hessian,
+    limit_constraints,
+    racket_curvature,
+    split,
+)
 from ttjax.planning.types import PlannerConfig
 
 __all__ = [
@@ -207,24 +216,18 @@ def lagrangian_hessian(x: jax.Array, p: StrikeProblem, w_eq: jax.Array, w_in: ja
         hit = _hit_residual(hs, p)
         return 0.5 * jnp.dot(r, r) + jnp.dot(w_eq, hit) + jnp.dot(w_in[:TASKS], _task_inequalities(rf, p))
 
-    def racket(x):
+    def racket(x):  # y and, as aux, y again: its value and its Jacobian from one forward pass
         q_f, qd_f, T = split(x)
         pos, normal, vel = kinematics.racket_hit_state(q_f, qd_f, wam)
-        return jnp.concatenate([pos, p.face * normal, vel, jnp.reshape(T, (1,))])
+        y = jnp.concatenate([pos, p.face * normal, vel, jnp.reshape(T, (1,))])
+        return y, y
 
     def grad_aux(y):
         g = jax.grad(task)(y)
         return g, g
 
-    y, jac = racket(x), jax.jacfwd(racket)(x)  # (10,), (10, 15)
+    jac, y = jax.jacfwd(racket, has_aux=True)(x)  # (10, 15), (10,)
     hess_y, grad_y = jax.jacfwd(grad_aux, has_aux=True)(y)
     h_qq, h_qqd = kinematics.racket_hit_curvature(q_f, qd_f, wam, grad_y[0:3], p.face * grad_y[3:6], grad_y[6:9])
-    z7, z1 = jnp.zeros((7, 7), x.dtype), jnp.zeros((7, 1), x.dtype)
-    curvature = jnp.concatenate(
-        [
-            jnp.concatenate([h_qq, h_qqd, z1], axis=1),
-            jnp.concatenate([h_qqd.T, z7, z1], axis=1),
-            jnp.zeros((1, 15), x.dtype),
-        ]
-    )
-    return joint_hessian(x, p, w_in[TASKS:], include_return=True) + jac.T @ hess_y @ jac + curvature
+    limits_part = joint_hessian(x, p, w_in[TASKS:], include_return=True)
+    return limits_part + jac.T @ hess_y @ jac + racket_curvature(h_qq, h_qqd)

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from ttjax.physics import kinematics
 from ttjax.planning import targets
-from ttjax.planning.strike import StrikeProblem, effort, joint_hessian, limit_constraints, split
+from ttjax.planning.strike import StrikeProblem, effort, joint_hessian, limit_constraints, racket_curvature, split
 
 __all__ = ["objective", "equalities", "inequalities", "lagrangian_hessian"]
 
@@ -77,6 +77,4 @@ def lagrangian_hessian(x: jax.Array, p: StrikeProblem, w_eq: jax.Array, w_in: ja
     ball = lambda t: jnp.dot(w_eq, _ball_side(t, p))
     one = jnp.ones((), x.dtype)
     h_tt = -jax.jvp(lambda t: jax.jvp(ball, (t,), (one,))[1], (T,), (one,))[1]
-    z7, z1 = jnp.zeros((7, 7), x.dtype), jnp.zeros((7, 1), x.dtype)
-    racket = jnp.block([[h_qq, h_qqd, z1], [h_qqd.T, z7, z1], [z1.T, z1.T, jnp.reshape(h_tt, (1, 1))]])
-    return joint_hessian(x, p, w_in, include_return=True) + racket
+    return joint_hessian(x, p, w_in, include_return=True) + racket_curvature(h_qq, h_qqd, h_tt)
