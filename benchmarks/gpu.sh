@@ -21,7 +21,8 @@ for what in "$@"; do
     plan|focused|defensive)
           players=${what/plan/focused,defensive}
           python3 -m ttjax bench plan --x64 --players "$players" --latency-balls 0 --success-balls 0 \
-            --batches ${PLAN_BATCHES:-1,1000,10000} --hessian ${PLAN_HESSIAN:-default} --lanes ${PLAN_LANES:-default} --phase-balls 0 \
+            --batches ${PLAN_BATCHES:-1,1000,10000} --hessian ${PLAN_HESSIAN:-default} --lanes ${PLAN_LANES:-default} --branches ${PLAN_BRANCHES:-default} \
+            --repeats ${PLAN_REPEATS:-3} --phase-balls 0 \
             --out "$OUT/$what" 2>&1 | tee "$OUT/$what.log" ;;
     lanes) for p in focused defensive; do  # refilled lanes against one vmap per batch, same run
              timeout "${LANES_TIMEOUT:-270}" python3 -m ttjax bench plan --x64 --players $p --latency-balls 0 \

@@ -269,14 +269,15 @@ def run(
     phase_balls: int = 0,
     hessians: Sequence[str] = ("default",),
     lane_modes: Sequence[str] = ("default",),
+    branch_modes: Sequence[str] = ("default",),
 ) -> dict:
     config = PlannerConfig()
     record: dict = {"config": repr(config), "players": {}}
     if phase_balls:
         record["phases"] = phases(phase_balls, config)
         write_record("plan", record, out)
-    runs = [(p, h, m) for p in players for h in hessians for m in lane_modes]
-    for player, hessian, lanes in runs:
+    runs = [(p, h, m, b) for p in players for h in hessians for m in lane_modes for b in branch_modes]
+    for player, hessian, lanes, branches in runs:
         entry: dict = {}
         label, cfg = player, config
         if hessian != "default":
@@ -285,6 +286,9 @@ def run(
         if lanes == "off":  # every batch one vmapped solve: it runs until its slowest ball is done
             label = f"{label}/one-vmap"
             cfg = dataclasses.replace(cfg, lanes=NO_LANES)
+        if branches == "select":  # the rare second solves computed for every ball of a batch
+            label = f"{label}/select"
+            cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compact_branches=False))
         record["players"][label] = entry
         planners: dict = {}  # batch -> (AOT planner, compile s): batch 1 serves latency and throughput
         # The record is rewritten after every section, so a run cut short keeps what it measured.

@@ -97,10 +97,16 @@ def bench_plan(
         help="Comma-separated batched-solve modes to compare: default (refilled lanes, a quarter of the batch), "
         "off (one vmap per batch).",
     ),
+    branches: str = typer.Option(
+        "default",
+        help="Comma-separated forms of the iteration's rare second solves under vmap to compare: default "
+        "(compacted chunks, lane_cond), select (computed for every ball).",
+    ),
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
     hessians = choices(hessian, "--hessian", ("default", "structured", "exact"))
     lane_modes = choices(lanes, "--lanes", ("default", "off"))
+    branch_modes = choices(branches, "--branches", ("default", "select"))
     names = choices(players, "--players", ("focused", "defensive"))
     at_least(latency_balls, "--latency-balls", 0)
     at_least(phase_balls, "--phase-balls", 0)
@@ -121,6 +127,7 @@ def bench_plan(
         phase_balls=phase_balls,
         hessians=hessians,
         lane_modes=lane_modes,
+        branch_modes=branch_modes,
     )
 
 
