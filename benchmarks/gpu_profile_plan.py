@@ -60,7 +60,11 @@ def requests(width: int, dtype):
         q0 = jnp.broadcast_to(jnp.asarray(POSTURES[side], dtype), (per, 7))
         goal = jnp.broadcast_to(targets.default_goal(params).astype(dtype), (per, 3))
         t_land = jnp.full((per,), 0.6, dtype)
-        parts.append(StrikeRequest(q0, jnp.zeros_like(q0), pos.astype(dtype), vel.astype(dtype), w.astype(dtype), goal, t_land, q0))
+        parts.append(
+            StrikeRequest(
+                q0, jnp.zeros_like(q0), pos.astype(dtype), vel.astype(dtype), w.astype(dtype), goal, t_land, q0
+            )
+        )
     return jax.tree.map(lambda *a: jnp.concatenate(a)[:width], *parts), params
 
 
@@ -93,8 +97,15 @@ def profile(player: str, width: int, reps: int, dtype) -> dict:
 
     def init_one(p, cfg):
         return constrained.init(
-            call.objective, p.x0, p.problem, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
-            bounds=strike.bounds(p.problem), config=cfg, valid=p.valid,
+            call.objective,
+            p.x0,
+            p.problem,
+            eq=call.eq,
+            ineq=call.ineq,
+            residuals=call.residuals,
+            bounds=strike.bounds(p.problem),
+            config=cfg,
+            valid=p.valid,
         )
 
     for name, compact in (("round (compact)", True), ("round (select)", False)):
@@ -103,26 +114,50 @@ def profile(player: str, width: int, reps: int, dtype) -> dict:
         run = jax.jit(
             jax.vmap(
                 lambda s, cfg=cfg: constrained.run(
-                    call.objective, s, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
-                    lagrangian_hessian=call.lagrangian_hessian, config=cfg, steps=8,
+                    call.objective,
+                    s,
+                    eq=call.eq,
+                    ineq=call.ineq,
+                    residuals=call.residuals,
+                    lagrangian_hessian=call.lagrangian_hessian,
+                    config=cfg,
+                    steps=8,
                 )
             )
         )
         out[name] = timed(run, states, reps=reps)
     start = time.perf_counter()
     sol = solve_many(
-        call.objective, prep.x0, prep.problem, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
-        lagrangian_hessian=call.lagrangian_hessian, bounds=jax.vmap(strike.bounds)(prep.problem),
-        config=call.config, valid=prep.valid, lanes=config.lanes, steps=config.lane_steps,
+        call.objective,
+        prep.x0,
+        prep.problem,
+        eq=call.eq,
+        ineq=call.ineq,
+        residuals=call.residuals,
+        lagrangian_hessian=call.lagrangian_hessian,
+        bounds=jax.vmap(strike.bounds)(prep.problem),
+        config=call.config,
+        valid=prep.valid,
+        lanes=config.lanes,
+        steps=config.lane_steps,
     )
     jax.block_until_ready(sol)
     first = time.perf_counter() - start
     start = time.perf_counter()
     sol = jax.block_until_ready(
         solve_many(
-            call.objective, prep.x0, prep.problem, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
-            lagrangian_hessian=call.lagrangian_hessian, bounds=jax.vmap(strike.bounds)(prep.problem),
-            config=call.config, valid=prep.valid, lanes=config.lanes, steps=config.lane_steps,
+            call.objective,
+            prep.x0,
+            prep.problem,
+            eq=call.eq,
+            ineq=call.ineq,
+            residuals=call.residuals,
+            lagrangian_hessian=call.lagrangian_hessian,
+            bounds=jax.vmap(strike.bounds)(prep.problem),
+            config=call.config,
+            valid=prep.valid,
+            lanes=config.lanes,
+            steps=config.lane_steps,
         )
     )
     out["solve (lanes)"] = (first, time.perf_counter() - start)
@@ -155,7 +190,9 @@ def main() -> None:
                 if name == "iterations":
                     print(f"  iterations: {v}")
                 else:
-                    print(f"  {name:18s} first {v[0]:8.3f} s   warm {1e3 * v[1]:10.2f} ms   {1e6 * v[1] / width:8.2f} µs/ball")
+                    print(
+                        f"  {name:18s} first {v[0]:8.3f} s   warm {1e3 * v[1]:10.2f} ms   {1e6 * v[1] / width:8.2f} µs/ball"
+                    )
 
 
 if __name__ == "__main__":

@@ -79,6 +79,30 @@ def test_true_branch_runs_only_for_the_chunks_needed():
     assert {4.0, 17.0, 31.0} <= set(seen)
 
 
+def test_on_an_accelerator_every_element_computes_the_true_branch(monkeypatch):
+    """Off the CPU (``jax.default_backend()`` at trace time) the batched form is a select: the true branch
+    sees the whole batch (no chunk loop, which cost a GPU round 18–33× its time), with the same results."""
+    width = 40
+    seen = []
+
+    def true_fn(x):
+        jax.debug.callback(lambda v: seen.append(float(v)), x)
+        return x * 2.0
+
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    x = jnp.arange(width, dtype=jnp.float64)
+    pred = jnp.zeros(width, bool).at[jnp.array([4, 17, 31])].set(True)
+    out = jax.jit(jax.vmap(lambda p, x: lane_cond(p, true_fn, lambda x: x, x)))(pred, x)
+    jax.effects_barrier()
+    np.testing.assert_array_equal(np.asarray(out), np.where(np.asarray(pred), 2.0 * np.arange(width), np.arange(width)))
+    assert sorted(seen) == list(map(float, range(width)))
+    xs, m = _data(13, seed=2)
+    preds = np.random.default_rng(3).random(13) < 0.3
+    got = jax.jit(jax.vmap(lambda p, x, m: lane_cond(p, _true, _false, (x, m))))(preds, xs, m)
+    want = _reference(preds, xs, m)
+    np.testing.assert_allclose(np.asarray(got["x"]), np.asarray(want["x"]), rtol=1e-14, atol=1e-14)
+
+
 def _far_point(x, a):
     return jnp.sum((x - a) ** 2)
 
