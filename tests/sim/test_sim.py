@@ -312,7 +312,8 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     """Closed loop (kinematic arm, "true" estimator, plan once) on n centre-gun balls from the centre
     posture, then the planner alone with ``ttjax.planning.verify`` from the loop's planning instants.
 
-    Returns (loop result, first-ask plan, its verification, accepted-instant verification, first-ask time).
+    Returns (loop result, first-ask plan, its verification, accepted-instant verification, first-ask time,
+    per trial whether the arm never left q_init and whether the ball came within r_R + r_B of the racket).
     """
     from ttjax.planning.verify import verify_plan
 
@@ -337,7 +338,11 @@ def _loop_against_planner(player: str, n: int, seed: int = 7, check_rate: float 
     accepted = np.isfinite(np.asarray(res.first_plan_time))
     k_acc = np.where(accepted, np.round(np.nan_to_num(np.asarray(res.first_plan_time)) / cfg.dt), k_ask)
     _, ver_acc = plan_and_verify(k_acc.astype(int))
-    return res, plan0, ver0, ver_acc, k_ask * cfg.dt
+    still = np.all(np.asarray(trace.q) == np.asarray(conds.q_init)[None], axis=(0, 2))
+    ball = conds.sim.ball
+    reach = np.asarray(ball.racket_radius + ball.ball_radius)
+    near = np.min(np.linalg.norm(np.asarray(trace.racket_pos) - np.asarray(trace.ball_pos), axis=-1), axis=0) <= reach
+    return res, plan0, ver0, ver_acc, k_ask * cfg.dt, (still, near)
 
 
 # The optimising players' compiled loops (≈ 100 s for the Focused, ≈ 200 s for the Defensive Player on a
@@ -359,7 +364,7 @@ def loop_vs_planner(request):
     return request.param, _loop_against_planner(request.param, 3, check_rate=10.0)
 
 
-def _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask):
+def _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask, arm):
     outcome = np.asarray(res.outcome)
     accepted = np.isfinite(np.asarray(res.first_plan_time))
     ok0 = np.asarray(plan0.ok)
@@ -372,14 +377,17 @@ def _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask):
     loop_hit = np.asarray(res.hit_time)[hit] - np.asarray(res.first_plan_time)[hit]
     np.testing.assert_allclose(loop_hit, np.asarray(ver_acc.hit_time)[hit], atol=1e-6)
     np.testing.assert_array_equal(outcome[ok0], np.asarray(ver0.outcome)[ok0])
-    # a ball for which the player never gave a usable plan is missed, never struck by a stale plan
-    assert np.all(outcome[~accepted] == Outcome.MISSED)
+    # a ball for which the player never gave a usable plan is never struck by a stale plan: the arm stays at
+    # q_init, and the ball is missed unless it flies into the resting racket (seed 7, 300 balls: one does)
+    still, near = arm
+    assert np.all(still[~accepted])
+    assert np.all((outcome[~accepted] == Outcome.MISSED) | near[~accepted])
 
 
 def test_closed_loop_outcomes_agree_with_plan_and_verify(loop_vs_planner):
-    player, (res, plan0, ver0, ver_acc, t_ask) = loop_vs_planner
+    player, (res, *rest) = loop_vs_planner
     assert np.all(np.asarray(res.valid))
-    _assert_loop_agrees_with_planner(res, plan0, ver0, ver_acc, t_ask)
+    _assert_loop_agrees_with_planner(res, *rest)
 
 
 @pytest.mark.slow
