@@ -198,14 +198,24 @@ def flight_step(
     x1, v1 = step(x0, v0, spin, dt, ball)
 
     # Table-top plane: first downward crossing of z = z_T + r_B, anywhere (the "landing" of a flight).
-    crosses, tau, xc, vc = table_crossing(x0, v0, x1, v1, dt, params)
-    crosses = state.active & crosses
-    hit_table = crosses & on_table(xc, table)
-    table_event = record_event(state.table, crosses, t0 + tau * dt, xc, vc)
-    if table_bounce:
-        xb, vb = step(xc, table_rebound(vc, spin, ball), spin, (1.0 - tau) * dt, ball)
-        x1 = jnp.where(hit_table[..., None], xb, x1)
-        v1 = jnp.where(hit_table[..., None], vb, v1)
+    top = table.z + ball.ball_radius
+    crosses = state.active & (x0[..., 2] - top > 0) & (x1[..., 2] - top <= 0)  # table_crossing's test
+
+    def table_part(x1, v1):
+        _, tau, xc, vc = table_crossing(x0, v0, x1, v1, dt, params)
+        hit = crosses & on_table(xc, table)
+        event = record_event(state.table, crosses, t0 + tau * dt, xc, vc)
+        if table_bounce:
+            xb, vb = step(xc, table_rebound(vc, spin, ball), spin, (1.0 - tau) * dt, ball)
+            x1 = jnp.where(hit[..., None], xb, x1)
+            v1 = jnp.where(hit[..., None], vb, v1)
+        return x1, v1, event, hit
+
+    # Only a step that crosses the plane needs the root, the rebound and the rest of the step: a step
+    # without a crossing leaves all of them as they were, so they are skipped there (one such step in a
+    # flight's ~100; under ``vmap`` the cond becomes a select and both sides run, as before).
+    quiet = lambda x1, v1: (x1, v1, state.table, jnp.zeros_like(crosses))
+    x1, v1, table_event, hit_table = jax.lax.cond(jnp.any(crosses), table_part, quiet, x1, v1)
 
     net_event, floor_event, active = state.net, state.floor, state.active
     if net:
