@@ -191,7 +191,9 @@ def flight_step(
     ``step`` is an integrator of (9) (``ttjax.physics.ball.step_rk4`` or ``step_symplectic``).
     ``table_bounce`` / ``net`` / ``floor`` (static) switch those events off (their ``Event`` then never
     occurs, the ball flies through the table, the floor does not stop it), for callers that only need the
-    path and the table-top crossing.
+    path and the table-top crossing. The table's root, rebound (10–13) and rest of the step run only where
+    some ball of the step crosses the table-top plane (a ``lax.cond``: one step in a flight's hundred or
+    so, the same values; under ``vmap`` it is a select and both sides run).
     """
     ball, table = params.ball, params.table
     x0, v0 = state.pos, state.vel
@@ -211,9 +213,7 @@ def flight_step(
             v1 = jnp.where(hit[..., None], vb, v1)
         return x1, v1, event, hit
 
-    # Only a step that crosses the plane needs the root, the rebound and the rest of the step: a step
-    # without a crossing leaves all of them as they were, so they are skipped there (one such step in a
-    # flight's ~100; under ``vmap`` the cond becomes a select and both sides run, as before).
+    # a step without a crossing leaves the event, the state and the bounce count as they were
     quiet = lambda x1, v1: (x1, v1, state.table, jnp.zeros_like(crosses))
     x1, v1, table_event, hit_table = jax.lax.cond(jnp.any(crosses), table_part, quiet, x1, v1)
 

@@ -181,8 +181,10 @@ def predict(
       events: "all" (table, net, floor) or "table": only the table-top crossing and the bounces (10–13);
         then ``net`` and ``floor`` never occur, ``net_hit`` is False and the ball flies through the floor
         plane. The strike planners' fast path: RK4 at 10 ms with "table" agrees with an RK4 integration at
-        2 ms to ≈ 0.1 mm and 1e-8 s on the bounce (tested) at a fraction of the cost (the in-step event code
-        is most of a step's cost).
+        2 ms to ≈ 0.1 mm and 1e-8 s on the bounce (tested) at a fraction of the cost: the in-step event code
+        (root, rebound (10–13), rest of the step) runs only in a step that crosses the table-top plane
+        (``events.flight_step``), 0.31 ms for the planner's 160 steps on one core (0.47 ms when every step
+        ran it).
     Returns:
       A ``Prediction``; every field is finite, events that do not happen have ``occurred`` False.
     """

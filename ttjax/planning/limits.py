@@ -30,6 +30,7 @@ __all__ = [
     "limit_violations",
     "strike_limit_terms",
     "joint_limit_terms",
+    "segment_limit_terms",
     "within_limits",
     "cubic_within_limits",
     "StrikeStart",
@@ -239,14 +240,16 @@ def joint_limit_terms(q0, qd0, qf, qdf, T, q_rest, T_rest, q_min, q_max, qd_max,
     the planners' exact Hessian takes them, ``ttjax.planning.strike.joint_hessian``). No custom derivative
     rule at this level: autodiff sees the envelope-theorem rule of the extrema (``extrema``) only.
     """
-    limits = _Limits(q_min, q_max, qd_max, qdd_max)
-
-    def terms(c):
-        m = limit_margins(c, limits)
-        return [m.q_lower, m.q_upper, m.qd / qd_max, m.qdd / qdd_max]
-
     strike, ret = strike_and_return(q0, qd0, qf, qdf, T, q_rest, T_rest)
-    return jnp.stack(terms(strike) + (terms(ret) if include_return else []))
+    terms = lambda c: segment_limit_terms(c, q_min, q_max, qd_max, qdd_max)
+    return jnp.concatenate([terms(strike), terms(ret)]) if include_return else terms(strike)
+
+
+def segment_limit_terms(c: Cubic, q_min, q_max, qd_max, qdd_max) -> jax.Array:
+    """The four rows of ``joint_limit_terms`` of one segment (4, n): q_min − min q, max q − q_max (rad),
+    (max |q̇| − q̇_max)/q̇_max, (max |q̈| − q̈_max)/q̈_max ([K18] 38–40); the limits are joint vectors (n,)."""
+    m = limit_margins(c, _Limits(q_min, q_max, qd_max, qdd_max))
+    return jnp.stack([m.q_lower, m.q_upper, m.qd / qd_max, m.qdd / qdd_max])
 
 
 def _strike_limit_terms(joint, scalar, include_return: bool) -> jax.Array:

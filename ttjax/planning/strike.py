@@ -125,9 +125,11 @@ def joint_hessian(x: jax.Array, p: StrikeProblem, w_limits: jax.Array, include_r
     """∇²ₓ[effort(x) + w_limitsᵀ limit_constraints(x)] exactly, (15, 15), from one 3 × 3 block per joint.
 
     The effort (30) and the limit terms (38–40) are sums over the joints of functions of that joint's
-    (q_f,i, q̇_f,i) and the hitting time T only (the return's terms of (q_f,i, q̇_f,i) alone), so their
-    Hessian is seven 3 × 3 blocks on (q_f,i, q̇_f,i, T) that overlap in the (T, T) entry: one small
-    forward-over-forward Hessian vmapped over the joints instead of a 15-direction pass over everything.
+    (q_f,i, q̇_f,i) and the hitting time T only, so their Hessian is seven 3 × 3 blocks on (q_f,i, q̇_f,i, T)
+    that overlap in the (T, T) entry: small forward-over-forward Hessians vmapped over the joints instead of
+    a 15-direction pass over everything. The return (36–37) and its terms depend on (q_f,i, q̇_f,i) alone
+    (T_rest is fixed), so its part of a block is a 2 × 2 Hessian of its own: the strike's 3 × 3 pass no
+    longer carries the return, whose rows and column in T are zero.
     ``w_limits``: weights of ``limit_constraints``' rows (4·7 or 8·7).
     """
     q_f, qd_f, T = split(x)
@@ -136,23 +138,28 @@ def joint_hessian(x: jax.Array, p: StrikeProblem, w_limits: jax.Array, include_r
     vec = lambda a: jnp.broadcast_to(jnp.asarray(a, dtype), (7,))
     rows = 8 if include_return else 4
     w = jnp.reshape(w_limits, (rows, 7))  # limit_constraints flattens (rows, joints) row-major
+    one = lambda a: jnp.reshape(a, (1,))
 
-    def one_joint(u, q0, qd0, q_rest, weight, q_min, q_max, qd_max, qdd_max, w_joint):
-        one = lambda a: jnp.reshape(a, (1,))
-        qf, qdf, t = u[0], u[1], u[2]
-        strike, ret = trajectory.strike_and_return(one(q0), one(qd0), one(qf), one(qdf), t, one(q_rest), p.T_rest)
-        e = EFFORT_SCALE * (trajectory.cost(strike, one(weight)) + trajectory.cost(ret, one(weight)))
-        terms = limits.joint_limit_terms(
-            *map(one, (q0, qd0, qf, qdf)), t, one(q_rest), p.T_rest,
-            *map(one, (q_min, q_max, qd_max, qdd_max)), include_return=include_return,
-        )  # fmt: skip
-        return e + jnp.sum(w_joint * terms[:, 0])
+    def segment(c, weight, lims, w_rows):
+        e = EFFORT_SCALE * trajectory.cost(c, one(weight))
+        if w_rows is None:
+            return e
+        return e + jnp.sum(w_rows * limits.segment_limit_terms(c, *map(one, lims))[:, 0])
 
+    def strike_part(u, q0, qd0, weight, lims, w_joint):  # (q_f,i, q̇_f,i, T) ↦ the strike's share
+        return segment(trajectory.cubic(one(q0), one(qd0), one(u[0]), one(u[1]), u[2]), weight, lims, w_joint[:4])
+
+    def return_part(u, q_rest, weight, lims, w_joint):  # (q_f,i, q̇_f,i) ↦ the return's share
+        c = trajectory.cubic(one(u[0]), one(u[1]), one(q_rest), jnp.zeros((1,), dtype), p.T_rest)
+        return segment(c, weight, lims, w_joint[4:] if include_return else None)
+
+    hessian = lambda f: jax.jacfwd(jax.jacfwd(f))
+    lims = tuple(map(vec, (wam.q_min, wam.q_max, wam.qd_max, wam.qdd_max)))
+    weights = vec(p.weights)
     u = jnp.stack([q_f, qd_f, jnp.broadcast_to(T, (7,))], axis=1)  # (7, 3)
-    data = (p.q0, p.qd0, p.q_rest, p.weights, wam.q_min, wam.q_max, wam.qd_max, wam.qdd_max)
-    hess = jax.jacfwd(jax.jacfwd(one_joint))
-    b = jax.vmap(hess, in_axes=(0,) * 9 + (1,))(u, *map(vec, data), w)  # (7, 3, 3)
-    return _assemble(b)
+    b = jax.vmap(hessian(strike_part), in_axes=(0, 0, 0, 0, 0, 1))(u, vec(p.q0), vec(p.qd0), weights, lims, w)
+    b_ret = jax.vmap(hessian(return_part), in_axes=(0, 0, 0, 0, 1))(u[:, :2], vec(p.q_rest), weights, lims, w)
+    return _assemble(b.at[:, :2, :2].add(b_ret))  # (7, 3, 3)
 
 
 def _assemble(b: jax.Array) -> jax.Array:

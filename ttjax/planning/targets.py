@@ -41,7 +41,7 @@ def outgoing_velocity(
     *,
     init: jax.Array | None = None,
     newton_steps: int = 2,
-    coarse_steps: int = 4,
+    coarse_steps: int = 2,
     chord_steps: int = 2,
     flight_steps: int = 20,
 ) -> jax.Array:
@@ -52,8 +52,11 @@ def outgoing_velocity(
     model of the flight (``coarse_steps`` RK4 steps) with its exact 3×3 Jacobian (forward mode), started from
     the drag-free closed form o = (goal − pos − ½ g t²e_z)/t (or from ``init``); then ``chord_steps`` chord
     steps on the accurate flight with the coarse Jacobian kept. The coarse Jacobian differs from the
-    accurate one by ≈ 1e-3 (relative), so each chord step gains three digits: the defaults agree with a
-    converged Newton solve on the accurate flight to ≈ 1e-8 m/s (tested) for a fifth of its flights.
+    accurate one by ≈ 1e-3 (relative), so each chord step gains about three digits: the defaults agree with
+    a converged Newton solve on the accurate flight to ≈ 1e-7 m/s (tested to 1e-6; 7.5e-8 m/s at most over
+    60 ball-gun balls' windows, 64 samples each; 4 coarse steps: 1.0e-8). Two coarse steps rather than
+    four: the Newton stage (each step one forward-mode pass with three tangents)
+    was half of the racket table's time, 0.32 → 0.25 ms for 64 samples on one core.
 
     Args:
       pos: start positions (..., 3); spin: (..., 3) or None; goal: (..., 3); t_land: (...) s.
