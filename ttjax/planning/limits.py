@@ -236,9 +236,10 @@ def joint_limit_terms(q0, qd0, qf, qdf, T, q_rest, T_rest, q_min, q_max, qd_max,
     """Limit terms of the strike (and return) joint by joint, (4 or 8, n), ≤ 0 when met ([K18] 34–35, 38–40).
 
     Every argument but the durations T, T_rest (()) is a joint vector (n,): the rows of joint i depend on
-    joint i's entries and the durations only, so the terms of one joint are this function with n = 1 (how
-    the planners' exact Hessian takes them, ``ttjax.planning.strike.joint_hessian``). No custom derivative
-    rule at this level: autodiff sees the envelope-theorem rule of the extrema (``extrema``) only.
+    joint i's entries and the durations only, so the terms of one joint are this function with n = 1 (the
+    planners' exact Hessian, ``ttjax.planning.strike.joint_hessian``, takes them segment by segment:
+    ``segment_limit_terms``). No custom derivative rule at this level: autodiff sees the envelope-theorem
+    rule of the extrema (``extrema``) only.
     """
     strike, ret = strike_and_return(q0, qd0, qf, qdf, T, q_rest, T_rest)
     terms = lambda c: segment_limit_terms(c, q_min, q_max, qd_max, qdd_max)

@@ -147,6 +147,11 @@ def _prepare_flat(
         prep = pipeline.prepare(r, params, config, i, c)
         return prep._replace(problem=prep.problem._replace(params=None))  # shared: not batched
 
+    if request.ball_pos.shape[0] == 1:
+        # One ball (the single-ball latency): unbatched, so the prediction's table event stays a branch taken
+        # in one step of ~160 (``events.flight_step``'s cond; under ``vmap`` it is a select of both sides).
+        first = lambda tree: jax.tree_util.tree_map(lambda a: a[0], tree)
+        return jax.tree_util.tree_map(lambda a: a[None], one(first(request), first(init), first(cov)))
     axes = (0, None if init is None else 0, None if cov is None else 0)
     return jax.vmap(one, in_axes=axes)(request, init, cov)
 
