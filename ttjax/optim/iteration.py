@@ -14,7 +14,16 @@ from jax import lax
 from ttjax.optim.compact import lane_cond
 from ttjax.optim.config import SolverConfig
 from ttjax.optim.evaluation import Point, point_finite, secant_update
-from ttjax.optim.lagrangian import kkt, local_penalty_cap, merit, mm, model, penalty_cap, weights
+from ttjax.optim.lagrangian import (
+    kkt,
+    least_squares_multipliers,
+    local_penalty_cap,
+    merit,
+    mm,
+    model,
+    penalty_cap,
+    weights,
+)
 from ttjax.optim.trust_region import second_order_correction, trust_region_step
 
 __all__ = ["State", "step"]
@@ -34,6 +43,7 @@ class State(NamedTuple):
     viol_ref: jax.Array  # violation measure at the last multiplier update
     k: jax.Array  # loop iterations; the first only evaluates x0, so Newton steps = k − 1
     stale: jax.Array  # the point's Hessian predates a multiplier update whose step was rejected
+    estimated: jax.Array  # the multipliers were just estimated (k = 0): the point's Hessian predates them
     curv: jax.Array  # (n, n) secant estimate of Σ wᵢ∇²cᵢ ("structured"; zeros for "exact")
     done: jax.Array
     ok: jax.Array  # False: INVALID
@@ -80,6 +90,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     # Multiplier update, folded into this step.
     solved = state.stat <= jnp.maximum(config.grad_tol, config.inner_rtol * state.stat_ref)
     update = (solved | (state.inner >= config.max_inner)) & ~refresh
+    folded = update | state.estimated  # the step uses multipliers newer than the point's Hessian
     w_h, w_g = weights(p.h, p.g, lam, mu, rho)
     viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(jnp.abs(jnp.maximum(p.g, -mu / rho)), initial=0.0))
     # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
@@ -167,7 +178,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
         0.25 * jnp.where(s_norm > 0.0, s_norm, state.radius),
         jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
     )
-    radius = jnp.where(refresh | update | ((predicted <= noise) & accept), state.radius, radius)
+    radius = jnp.where(refresh | folded | ((predicted <= noise) & accept), state.radius, radius)
     # A Newton step that lost to the Cauchy step on the piecewise model (it switched inequality pieces that
     # the quadratic it was solved on does not see, e.g. along negative curvature into the joint limits) says
     # that the region is too large for that quadratic: halve it to the Newton step, so that the next one is
@@ -210,6 +221,14 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + mm(p.jg, s)), 0.0), config.multiplier_max)
     lam = jnp.where(newton_step, lam_lin, lam)
     mu = jnp.where(newton_step, mu_lin, mu)
+    # Cold start (k = 0 with zero multipliers, ``SolverConfig.initial_multipliers``): the least-squares
+    # multipliers at x0, folded into the first step like an update (its Hessian has the zero ones' weights).
+    estimate = jnp.asarray(False)
+    if config.initial_multipliers == "least_squares":
+        estimate = first & trial_ok & ~jnp.any(lam != 0.0) & ~jnp.any(mu != 0.0)
+        lam_ls, mu_ls = least_squares_multipliers(point, lower, upper, config.multiplier_max)
+        lam = jnp.where(estimate, lam_ls, lam)
+        mu = jnp.where(estimate, mu_ls, mu)
 
     curv = state.curv
     if config.hessian == "structured":
@@ -244,7 +263,8 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
         stat_ref=jnp.where(first, stat, stat_ref),
         viol_ref=viol_ref,
         k=state.k + 1,
-        stale=(update & ~accept) | corrected,
+        stale=(folded & ~accept) | corrected,
+        estimated=estimate,
         curv=curv,
         done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,
