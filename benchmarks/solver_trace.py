@@ -41,14 +41,15 @@ from ttjax.planning.types import PlannerConfig, PlanStatus, StrikeRequest  # noq
 
 
 def config_with(settings: list[str]) -> PlannerConfig:
-    """``PlannerConfig()`` with ``field=value`` overrides of its solver settings."""
+    """``PlannerConfig()`` with ``field=value`` overrides of its solver settings (or of its own fields)."""
     base = PlannerConfig()
-    kw = {}
+    kw, own = {}, {}
     for item in settings:
         name, value = item.split("=", 1)
-        kind = type(getattr(base.solver, name))
-        kw[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
-    return dataclasses.replace(base, solver=dataclasses.replace(base.solver, **kw))
+        target = kw if hasattr(base.solver, name) else own
+        kind = type(getattr(base.solver if target is kw else base, name))
+        target[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
+    return dataclasses.replace(base, solver=dataclasses.replace(base.solver, **kw), **own)
 
 
 def balls(n: int, seed: int = 1):
@@ -110,6 +111,7 @@ def trace(player: str, index: int, config: PlannerConfig, max_steps: int) -> Non
     )
     print(f"# {player} ball {i} ({GUN_SIDES[i % 3]}): valid {bool(prep.valid)}, T0 {float(prep.x0[14]):.4f} "
           f"in [{float(prep.problem.t_lo):.4f}, {float(prep.problem.t_hi):.4f}]")  # fmt: skip
+    tally = {"rejected": 0, "refresh": 0, "boundary": 0, "interior": 0, "update": 0, "newton_mult": 0}
     print(f"{'k':>3} {'f':>10} {'|h|':>9} {'g+':>9} {'stat':>9} {'rho':>8} {'radius':>8} {'|s|/r':>6} acc mult  T")
     for _ in range(max_steps):
         before = state.iterate
@@ -124,6 +126,13 @@ def trace(player: str, index: int, config: PlannerConfig, max_steps: int) -> Non
         lam_moved = bool(jnp.any(it.lam != before.lam)) or bool(jnp.any(it.mu != before.mu))
         mult = "R" if refresh else ("U" if reset else ("N" if lam_moved else "-"))
         ratio = s_norm / float(before.radius)
+        if before.k > 0:
+            tally["refresh"] += refresh
+            tally["rejected"] += (not accepted) and not refresh
+            tally["boundary"] += accepted and ratio >= 0.99
+            tally["interior"] += accepted and ratio < 0.99
+            tally["update"] += mult == "U"
+            tally["newton_mult"] += mult == "N"
         print(
             f"{int(before.k):>3} {float(p.f):>10.4f} {float(jnp.max(jnp.abs(p.h))):>9.2e} "
             f"{float(jnp.maximum(jnp.max(p.g), 0.0)):>9.2e} {float(it.stat):>9.2e} {float(it.rho):>8.1e} "
@@ -132,7 +141,7 @@ def trace(player: str, index: int, config: PlannerConfig, max_steps: int) -> Non
         if bool(it.done) or int(it.k) > call.config.max_iterations:
             break
     sol = constrained.result(state, call.config)
-    print(f"# status {constrained.Status(int(sol.status)).name}, iterations {int(sol.iterations)}")
+    print(f"# status {constrained.Status(int(sol.status)).name}, iterations {int(sol.iterations)}; {tally}")
 
 
 def main(argv=None) -> None:

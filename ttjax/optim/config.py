@@ -145,6 +145,8 @@ class SolverConfig:
     second_order_correction: bool = False
     compact_branches: bool = False
     initial_multipliers: str = "zero"
+    newton_weights: bool = False
+    preserve_weights: bool = False
 
 
 HESSIANS = ("exact", "structured")

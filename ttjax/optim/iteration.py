@@ -164,7 +164,15 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     s_norm = jnp.sqrt(mm(s, s))
     predicted = model_decrease(s)
 
-    trial = evaluate(x_trial, lam, mu, rho)
+    lam_lin = jnp.clip(lam + rho * (p.h + mm(p.jh, s)), -config.multiplier_max, config.multiplier_max)
+    mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + mm(p.jg, s)), 0.0), config.multiplier_max)
+    # An interior Newton step will move the multipliers to lam_lin, mu_lin if accepted (local phase,
+    # below): evaluate the trial's Hessian with those weights, so that the next step's model is exact.
+    lam_eval, mu_eval = lam, mu
+    if config.newton_multipliers and config.newton_weights:
+        interior = ~refresh & use_newton & (s_norm < 0.99 * state.radius)
+        lam_eval, mu_eval = jnp.where(interior, lam_lin, lam), jnp.where(interior, mu_lin, mu)
+    trial = evaluate(x_trial, lam_eval, mu_eval, rho)
     trial_ok = point_finite(trial)
     merit_here = merit(p.f, p.h, p.g, lam, mu, rho)
     merit_trial = jnp.where(trial_ok, merit(trial.f, trial.h, trial.g, lam, mu, rho), jnp.inf)
@@ -217,8 +225,6 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     # KKT system, λ + ρ(c + J s) (the stabilised-SQP update), instead of waiting for an inner solve.
     newton_step = accept & ~refresh & use_newton & (s_norm < 0.99 * state.radius) & (ratio > 0.5)
     newton_step = newton_step & config.newton_multipliers
-    lam_lin = jnp.clip(lam + rho * (p.h + mm(p.jh, s)), -config.multiplier_max, config.multiplier_max)
-    mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + mm(p.jg, s)), 0.0), config.multiplier_max)
     lam = jnp.where(newton_step, lam_lin, lam)
     mu = jnp.where(newton_step, mu_lin, mu)
     # Cold start (k = 0 with zero multipliers, ``SolverConfig.initial_multipliers``): the least-squares
@@ -250,7 +256,16 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     residual = jnp.maximum(jnp.maximum(stat, viol_kkt), compl)
     rho_local = jnp.minimum(1.0 / jnp.maximum(residual, jnp.finfo(dtype).tiny), config.penalty_growth * rho)
     rho_local = jnp.minimum(rho_local, local_penalty_cap(config, dtype))
-    rho = jnp.where(newton_step & ~converged, jnp.maximum(rho, rho_local), rho)
+    rho_new = jnp.where(newton_step & ~converged, jnp.maximum(rho, rho_local), rho)
+    if config.preserve_weights:
+        # Raise ρ without moving the first-order multipliers λ + ρc_eq, max(0, μ + ρc_in) at the point: the
+        # raise is for the next step's regularisation δ = 1/ρ, and moving the weights by Δρ·c would undo
+        # the stationarity just reached (and make the point's Hessian, evaluated with them, stale).
+        d = rho_new - rho
+        active = mu + rho * point.g > 0.0
+        lam = jnp.clip(lam - d * point.h, -config.multiplier_max, config.multiplier_max)
+        mu = jnp.where(active, jnp.clip(mu - d * point.g, 0.0, config.multiplier_max), mu)
+    rho = rho_new
     bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
     return State(
         point=point,

@@ -147,6 +147,9 @@ def prepare(
             penalty=config.robust_weight,
         )
         problem = problem._replace(sigma=sigma)
+    if config.start_velocity == "least_effort":
+        x_cold = strikemod.min_effort_velocity(x_ik, problem)
+        x0 = x_cold if init is None else jnp.where(use_init, x0, x_cold)
     lo, hi = strikemod.bounds(problem)
     return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
 

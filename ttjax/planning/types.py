@@ -221,6 +221,7 @@ class PlannerConfig:
     lane_steps: int = 8
     robust_weight: float = 1.0
     robust_iterations: int = 200
+    start_velocity: str = "pseudo_inverse"
 
     @property
     def defensive_margins(self) -> tuple[float, float, float]:
