@@ -19,7 +19,6 @@ __all__ = [
     "Status",
     "SolverConfig",
     "HESSIANS",
-    "INITIAL_MULTIPLIERS",
     "Multipliers",
     "Solution",
     "Objective",
@@ -119,10 +118,6 @@ class SolverConfig:
         matrix on the CPU). Same iteration per problem; its rounding then depends on the batch it is in
         (where in a chunk it is computed), so a problem's result is equal to that of another batch only
         to rounding. Off by default; the planners turn it on (``PlannerConfig.solver``).
-      initial_multipliers: the multipliers a cold solve starts from (no ``multipliers``, or all of them
-        zero, as a planner's cold batch passes): "zero", or "least_squares", the first-order estimate
-        argmin ‖∇f + Jᵀ(λ, μ)‖ at x0 (``lagrangian.least_squares_multipliers``), computed from the k = 0
-        evaluation and folded into the first step like a multiplier update.
     """
 
     max_iterations: int = 50
@@ -144,13 +139,9 @@ class SolverConfig:
     hessian: str = "exact"
     second_order_correction: bool = False
     compact_branches: bool = False
-    initial_multipliers: str = "zero"
-    newton_weights: bool = False
-    preserve_weights: bool = False
 
 
 HESSIANS = ("exact", "structured")
-INITIAL_MULTIPLIERS = ("zero", "least_squares")
 
 
 # A pytree without leaves, so a config can also travel through jit as an ordinary argument.

@@ -79,7 +79,6 @@ from jax.typing import ArrayLike
 
 from ttjax.optim.config import (
     HESSIANS,
-    INITIAL_MULTIPLIERS,
     Constraint,
     Hessian,
     Multipliers,
@@ -157,11 +156,6 @@ def init(
     dtype, n = x0.dtype, x0.shape[0]
     if config.hessian not in HESSIANS:
         raise ValueError(f"config.hessian: expected one of {', '.join(HESSIANS)}, got {config.hessian!r}")
-    if config.initial_multipliers not in INITIAL_MULTIPLIERS:
-        raise ValueError(
-            f"config.initial_multipliers: expected one of {', '.join(INITIAL_MULTIPLIERS)}, "
-            f"got {config.initial_multipliers!r}"
-        )
     _, _, fc, _ = problem_functions(objective, eq, ineq, residuals, args, dtype)
 
     if bounds is None:
@@ -213,7 +207,6 @@ def init(
         viol_ref=jnp.asarray(jnp.inf, dtype),
         k=jnp.asarray(0, jnp.int32),
         stale=jnp.asarray(False),
-        estimated=jnp.asarray(False),
         curv=jnp.zeros((n, n), dtype),
         done=~ok,
         ok=ok,

@@ -14,16 +14,7 @@ from jax import lax
 from ttjax.optim.compact import lane_cond
 from ttjax.optim.config import SolverConfig
 from ttjax.optim.evaluation import Point, point_finite, secant_update
-from ttjax.optim.lagrangian import (
-    kkt,
-    least_squares_multipliers,
-    local_penalty_cap,
-    merit,
-    mm,
-    model,
-    penalty_cap,
-    weights,
-)
+from ttjax.optim.lagrangian import kkt, local_penalty_cap, merit, mm, model, penalty_cap, weights
 from ttjax.optim.trust_region import second_order_correction, trust_region_step
 
 __all__ = ["State", "step"]
@@ -43,7 +34,6 @@ class State(NamedTuple):
     viol_ref: jax.Array  # violation measure at the last multiplier update
     k: jax.Array  # loop iterations; the first only evaluates x0, so Newton steps = k − 1
     stale: jax.Array  # the point's Hessian predates a multiplier update whose step was rejected
-    estimated: jax.Array  # the multipliers were just estimated (k = 0): the point's Hessian predates them
     curv: jax.Array  # (n, n) secant estimate of Σ wᵢ∇²cᵢ ("structured"; zeros for "exact")
     done: jax.Array
     ok: jax.Array  # False: INVALID
@@ -90,7 +80,6 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     # Multiplier update, folded into this step.
     solved = state.stat <= jnp.maximum(config.grad_tol, config.inner_rtol * state.stat_ref)
     update = (solved | (state.inner >= config.max_inner)) & ~refresh
-    folded = update | state.estimated  # the step uses multipliers newer than the point's Hessian
     w_h, w_g = weights(p.h, p.g, lam, mu, rho)
     viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(jnp.abs(jnp.maximum(p.g, -mu / rho)), initial=0.0))
     # Grow the penalty only after a real inner solve: a forced update says nothing about ρ being too small.
@@ -164,15 +153,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     s_norm = jnp.sqrt(mm(s, s))
     predicted = model_decrease(s)
 
-    lam_lin = jnp.clip(lam + rho * (p.h + mm(p.jh, s)), -config.multiplier_max, config.multiplier_max)
-    mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + mm(p.jg, s)), 0.0), config.multiplier_max)
-    # An interior Newton step will move the multipliers to lam_lin, mu_lin if accepted (local phase,
-    # below): evaluate the trial's Hessian with those weights, so that the next step's model is exact.
-    lam_eval, mu_eval = lam, mu
-    if config.newton_multipliers and config.newton_weights:
-        interior = ~refresh & use_newton & (s_norm < 0.99 * state.radius)
-        lam_eval, mu_eval = jnp.where(interior, lam_lin, lam), jnp.where(interior, mu_lin, mu)
-    trial = evaluate(x_trial, lam_eval, mu_eval, rho)
+    trial = evaluate(x_trial, lam, mu, rho)
     trial_ok = point_finite(trial)
     merit_here = merit(p.f, p.h, p.g, lam, mu, rho)
     merit_trial = jnp.where(trial_ok, merit(trial.f, trial.h, trial.g, lam, mu, rho), jnp.inf)
@@ -186,7 +167,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
         0.25 * jnp.where(s_norm > 0.0, s_norm, state.radius),
         jnp.where((ratio > 0.75) & (s_norm > 0.99 * state.radius), 2.0 * state.radius, state.radius),
     )
-    radius = jnp.where(refresh | folded | ((predicted <= noise) & accept), state.radius, radius)
+    radius = jnp.where(refresh | update | ((predicted <= noise) & accept), state.radius, radius)
     # A Newton step that lost to the Cauchy step on the piecewise model (it switched inequality pieces that
     # the quadratic it was solved on does not see, e.g. along negative curvature into the joint limits) says
     # that the region is too large for that quadratic: halve it to the Newton step, so that the next one is
@@ -225,16 +206,10 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     # KKT system, λ + ρ(c + J s) (the stabilised-SQP update), instead of waiting for an inner solve.
     newton_step = accept & ~refresh & use_newton & (s_norm < 0.99 * state.radius) & (ratio > 0.5)
     newton_step = newton_step & config.newton_multipliers
+    lam_lin = jnp.clip(lam + rho * (p.h + mm(p.jh, s)), -config.multiplier_max, config.multiplier_max)
+    mu_lin = jnp.minimum(jnp.maximum(mu + rho * (p.g + mm(p.jg, s)), 0.0), config.multiplier_max)
     lam = jnp.where(newton_step, lam_lin, lam)
     mu = jnp.where(newton_step, mu_lin, mu)
-    # Cold start (k = 0 with zero multipliers, ``SolverConfig.initial_multipliers``): the least-squares
-    # multipliers at x0, folded into the first step like an update (its Hessian has the zero ones' weights).
-    estimate = jnp.asarray(False)
-    if config.initial_multipliers == "least_squares":
-        estimate = first & trial_ok & ~jnp.any(lam != 0.0) & ~jnp.any(mu != 0.0)
-        lam_ls, mu_ls = least_squares_multipliers(point, lower, upper, config.multiplier_max)
-        lam = jnp.where(estimate, lam_ls, lam)
-        mu = jnp.where(estimate, mu_ls, mu)
 
     curv = state.curv
     if config.hessian == "structured":
@@ -256,16 +231,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
     residual = jnp.maximum(jnp.maximum(stat, viol_kkt), compl)
     rho_local = jnp.minimum(1.0 / jnp.maximum(residual, jnp.finfo(dtype).tiny), config.penalty_growth * rho)
     rho_local = jnp.minimum(rho_local, local_penalty_cap(config, dtype))
-    rho_new = jnp.where(newton_step & ~converged, jnp.maximum(rho, rho_local), rho)
-    if config.preserve_weights:
-        # Raise ρ without moving the first-order multipliers λ + ρc_eq, max(0, μ + ρc_in) at the point: the
-        # raise is for the next step's regularisation δ = 1/ρ, and moving the weights by Δρ·c would undo
-        # the stationarity just reached (and make the point's Hessian, evaluated with them, stale).
-        d = rho_new - rho
-        active = mu + rho * point.g > 0.0
-        lam = jnp.clip(lam - d * point.h, -config.multiplier_max, config.multiplier_max)
-        mu = jnp.where(active, jnp.clip(mu - d * point.g, 0.0, config.multiplier_max), mu)
-    rho = rho_new
+    rho = jnp.where(newton_step & ~converged, jnp.maximum(rho, rho_local), rho)
     bad_start = first & ~trial_ok  # non-finite objective or derivatives at x0: INVALID
     return State(
         point=point,
@@ -278,8 +244,7 @@ def step(state: State, evaluate, lower, upper, config: SolverConfig, values=None
         stat_ref=jnp.where(first, stat, stat_ref),
         viol_ref=viol_ref,
         k=state.k + 1,
-        stale=(folded & ~accept) | corrected,
-        estimated=estimate,
+        stale=(update & ~accept) | corrected,
         curv=curv,
         done=converged | bad_start | (radius <= stall),
         ok=state.ok & ~bad_start,

@@ -15,7 +15,7 @@ from jax import lax
 
 from ttjax.optim.config import SolverConfig
 
-__all__ = ["mm", "penalty_cap", "local_penalty_cap", "weights", "merit", "model", "kkt", "least_squares_multipliers"]
+__all__ = ["mm", "penalty_cap", "local_penalty_cap", "weights", "merit", "model", "kkt"]
 
 
 def mm(a, b):
@@ -74,35 +74,3 @@ def kkt(p, grad, lam, mu, rho, lower, upper) -> tuple[jax.Array, jax.Array, jax.
     viol = jnp.maximum(jnp.max(jnp.abs(p.h), initial=0.0), jnp.max(p.g, initial=0.0))
     compl = jnp.max(jnp.abs(jnp.minimum(-p.g, w_g)), initial=0.0)
     return stat, viol, compl
-
-
-def least_squares_multipliers(p, lower, upper, multiplier_max: float) -> tuple[jax.Array, jax.Array]:
-    """The first-order multiplier estimate at a point: (λ, μ) = argmin ‖∇f + J_eqᵀλ + J_inᵀμ‖ over the free
-    variables (those strictly inside the box; a variable at a bound has the bound's multiplier too), with μ
-    only on the inequalities violated at p (g ≥ 0; the strike problems start strictly inside their joint
-    limits elsewhere) and μ ≥ 0 (the negative ones are dropped and the rest solved again). The classic
-    start of SQP and augmented-Lagrangian methods from a primal guess (Nocedal & Wright (18.21)), so the
-    first steps do not spend themselves on learning the multipliers of the equalities at ρ's pace.
-
-    Ridge-regularised (δ = √eps (1 + max diag JᵀJ)): the normal-equation form w = −J (JᵀJ + δI)⁻¹ ∇f is an
-    n × n solve, and a rank-deficient J (the 3-vector racket normal of a 2-dof direction) gives the
-    minimum-norm multipliers, not a blow-up."""
-    dtype = p.x.dtype
-    free = ((p.x > lower) & (p.x < upper)).astype(dtype)
-    n = p.x.shape[0]
-
-    def solve(active):
-        a = jnp.concatenate([p.jh, p.jg * active[:, None].astype(dtype)]) * free[None, :]
-        ata = mm(a.T, a)
-        delta = jnp.sqrt(jnp.finfo(dtype).eps) * (1.0 + jnp.max(jnp.diag(ata), initial=0.0))
-        z = jnp.linalg.solve(ata + delta * jnp.eye(n, dtype=dtype), free * p.df)
-        w = -mm(a, z)
-        return w[: p.h.shape[0]], w[p.h.shape[0] :]
-
-    active = p.g >= 0.0
-    _, mu = solve(active)
-    lam, mu = solve(active & (mu > 0.0))
-    ok = jnp.all(jnp.isfinite(lam)) & jnp.all(jnp.isfinite(mu))
-    lam = jnp.where(ok, jnp.clip(lam, -multiplier_max, multiplier_max), 0.0)
-    mu = jnp.where(ok, jnp.clip(mu, 0.0, multiplier_max), 0.0)
-    return lam, mu

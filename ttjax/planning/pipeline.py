@@ -4,7 +4,8 @@
    (10–13) split inside the step);
 2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
 3. compute the desired racket quantities over the window (BVP (21) and inverted contact model (16));
-4. initialise by IK at the guessed hitting time (or from a previous ``Plan``: online corrections);
+4. initialise by IK at the guessed hitting time, moved towards the window's end
+   (``PlannerConfig.start_time_fraction``), or from a previous ``Plan`` (online corrections);
 5. solve the player's constrained problem with ``ttjax.optim.constrained`` (augmented Lagrangian);
 6. check the joint limits densely along strike and return and set the per-ball status.
 
@@ -106,6 +107,7 @@ def prepare(
     table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
     t_hi = jnp.maximum(jnp.minimum(window.t_hi, t_max), window.t_lo)
     t_guess = jnp.minimum(window.t_guess, t_hi)
+    t_guess = t_guess + config.start_time_fraction * (t_hi - t_guess)  # late in the window: nearer the optimum
     x_ik, face_ik, _ = strikemod.initial_guess(table, q0, t_guess, params, comfort=q_rest)
 
     if init is not None:
@@ -147,9 +149,6 @@ def prepare(
             penalty=config.robust_weight,
         )
         problem = problem._replace(sigma=sigma)
-    if config.start_velocity == "least_effort":
-        x_cold = strikemod.min_effort_velocity(x_ik, problem)
-        x0 = x_cold if init is None else jnp.where(use_init, x0, x_cold)
     lo, hi = strikemod.bounds(problem)
     return Prepared(problem, jnp.clip(x0, lo, hi), ball_ok & inputs_ok & window.valid, multipliers, inputs_ok)
 

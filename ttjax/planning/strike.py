@@ -31,7 +31,6 @@ __all__ = [
     "bounds",
     "hitting_window",
     "initial_guess",
-    "min_effort_velocity",
     "SHOULDER",
     "REACH",
     "sanitize",
@@ -311,34 +310,6 @@ def initial_guess(
     qd_max = jnp.asarray(params.wam.qd_max, q0.dtype)
     qd_f = jnp.clip(qd_f, -0.9 * qd_max, 0.9 * qd_max)
     return join(q_f, qd_f, t_guess), face, jnp.min(err)
-
-
-def min_effort_velocity(x: jax.Array, p: StrikeProblem, damping: float = 1e-6) -> jax.Array:
-    """x with q̇_f replaced by the joint velocities of least effort (30) that give the racket the desired
-    velocity (33) at the posture q_f and hitting time T of x: for fixed (q_f, T) the effort is a quadratic
-    ½ q̇ᵀAq̇ + bᵀq̇ + c of q̇_f (A diagonal: a cubic per joint) and J(q_f) q̇_f = v_des(T) is linear, so
-
-        q̇_f = q̇_u + A⁻¹Jᵀ (J A⁻¹ Jᵀ)⁻¹ (v_des − J q̇_u),   q̇_u = −A⁻¹ b
-
-    (the least-effort point of the affine set; ``damping`` regularises J A⁻¹ Jᵀ at singular postures),
-    clipped to 0.9 of the speed limits like (64)'s J⁺v. A cold start closer to the solution than (64)'s
-    minimum-norm q̇_f, which ignores the strike from q̇0 and the return to rest."""
-    q_f, qd_f, T = split(x)
-    dtype = x.dtype
-    e = lambda qd: effort(join(q_f, qd, T), p)
-    zero = jnp.zeros_like(qd_f)
-    b = jax.grad(e)(zero)
-    a = jax.jacfwd(jax.grad(e))(zero)
-    a_diag = jnp.maximum(jnp.diag(a), jnp.finfo(dtype).tiny)  # separable per joint: A is diagonal
-    jac = kinematics.racket_jacobian(q_f, p.params.wam)
-    v_des = targets.interpolate(p.table.racket_vel, T, p.table.dt)
-    qd_u = -b / a_diag
-    ja = jac / a_diag[None, :]
-    m = ja @ jac.T + damping * jnp.eye(3, dtype=dtype)
-    qd = qd_u + ja.T @ jnp.linalg.solve(m, v_des - jac @ qd_u)
-    qd_max = jnp.asarray(p.params.wam.qd_max, dtype)
-    qd = jnp.clip(qd, -0.9 * qd_max, 0.9 * qd_max)
-    return join(q_f, jnp.where(jnp.all(jnp.isfinite(qd)), qd, qd_f), T)
 
 
 def sanitize(a: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -192,6 +192,15 @@ class PlannerConfig:
       robust_iterations: iteration budget of a robust plan (its hitting time moves further from the
         initial guess than the mean plan's: measured 20–35 iterations on average against 9–24 in the
         [K18] Fig. 9a setting, docs/gradients.md#robust-plans).
+      start_time_fraction: where a cold plan's hitting time T₀ starts (the IK start (64) is solved at it):
+        the window's guess t_g (the ball crossing the racket's current y, ``strike.hitting_window``) moved
+        this fraction of the way to the window's end t_hi, T₀ = t_g + f (t_hi − t_g). The optimal T lies late
+        in the window (the longer strike needs less acceleration): at t_hi for 52 of 59 Defensive and 16 of 59
+        Focused Player gun balls (f = 0.75), a median 0.13 s after t_g for the Focused Player, so starting at t_g spends
+        iterations walking T there. Measured (``benchmarks/solver_trace.py count``, 60 latency gun balls,
+        median / mean iterations, cold): f = 0 (the crossing): FP 17.5 / 19.9, DP 32.5 / 39.8; 0.5: FP 13 /
+        17.7, DP 26 / 32.1; 0.75: FP 12.5 / 18.6, DP 21 / 22.7; 1 (t_hi): FP 13 / 20.0 with 4 of 59 failing,
+        DP 20.5 / 21.8. A warm start (``init``) keeps its own T.
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget;
         ``compact_branches`` on: see ``constrained.SolverConfig``).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
@@ -221,7 +230,7 @@ class PlannerConfig:
     lane_steps: int = 8
     robust_weight: float = 1.0
     robust_iterations: int = 200
-    start_velocity: str = "pseudo_inverse"
+    start_time_fraction: float = 0.75
 
     @property
     def defensive_margins(self) -> tuple[float, float, float]:
@@ -241,6 +250,9 @@ class PlannerConfig:
         it = self.robust_iterations
         if isinstance(it, bool) or not isinstance(it, int) or it < 1:
             raise ValueError(f"robust_iterations: expected a positive int, got {it!r}")
+        f = self.start_time_fraction
+        if isinstance(f, bool) or not isinstance(f, int | float) or not 0.0 <= f <= 1.0:
+            raise ValueError(f"start_time_fraction: expected a number in [0, 1], got {f!r}")
         w = self.robust_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
             raise ValueError(f"robust_weight: expected a finite number >= 0, got {w!r}")
