@@ -195,12 +195,13 @@ class PlannerConfig:
       start_time_fraction: where a cold plan's hitting time T₀ starts (the IK start (64) is solved at it):
         the window's guess t_g (the ball crossing the racket's current y, ``strike.hitting_window``) moved
         this fraction of the way to the window's end t_hi, T₀ = t_g + f (t_hi − t_g). The optimal T lies late
-        in the window (the longer strike needs less acceleration): at t_hi for 52 of 59 Defensive and 16 of 59
-        Focused Player gun balls (f = 0.75), a median 0.13 s after t_g for the Focused Player, so starting at t_g spends
-        iterations walking T there. Measured (``benchmarks/solver_trace.py count``, 60 latency gun balls,
+        in the window (a longer strike needs less acceleration): at t_hi for 52 of 59 Defensive and 14 of 59
+        Focused Player gun balls (f = 0.5), for the Focused Player a median 0.13 s after t_g, so a start at
+        t_g spends iterations walking T there. Measured (``benchmarks/solver_trace.py count``, 60 latency gun balls,
         median / mean iterations, cold): f = 0 (the crossing): FP 17.5 / 19.9, DP 32.5 / 39.8; 0.5: FP 13 /
         17.7, DP 26 / 32.1; 0.75: FP 12.5 / 18.6, DP 21 / 22.7; 1 (t_hi): FP 13 / 20.0 with 4 of 59 failing,
-        DP 20.5 / 21.8. A warm start (``init``) keeps its own T.
+        DP 20.5 / 21.8. 0.5, not 0.75: with 0.75 the Focused Player returned 287 of 290 valid no-spin balls of
+        the success protocol (3 INFEASIBLE; 0.5: 290, f = 0: 289). A warm start (``init``) keeps its own T.
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget;
         ``compact_branches`` on: see ``constrained.SolverConfig``).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
@@ -230,7 +231,7 @@ class PlannerConfig:
     lane_steps: int = 8
     robust_weight: float = 1.0
     robust_iterations: int = 200
-    start_time_fraction: float = 0.75
+    start_time_fraction: float = 0.5
 
     @property
     def defensive_margins(self) -> tuple[float, float, float]:
