@@ -265,6 +265,35 @@ def test_compile_planner_runs_without_recompiling():
         planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(1), {}, Q_CENTRE[None])
 
 
+@pytest.mark.parametrize("value", [-0.1, 1.5, True, float("nan")])
+def test_planner_config_checks_start_time_fraction(value):
+    with pytest.raises(ValueError, match="^start_time_fraction: "):
+        PlannerConfig(start_time_fraction=value)
+
+
+@pytest.mark.slow
+def test_cold_start_time_is_moved_the_configured_fraction_towards_the_window_end():
+    # T0 = t_g + f (t_hi − t_g), t_g the window's crossing guess (f = 0): the IK start is solved there.
+    from ttjax.planning import pipeline, strike
+    from ttjax.planning.types import StrikeRequest
+
+    pos, vel = BALL_A
+    request = StrikeRequest(
+        Q_CENTRE, jnp.zeros(7), pos, vel, jnp.zeros(3), targets.default_goal(P), jnp.asarray(0.6), Q_CENTRE
+    )
+    prepared = {f: jax.jit(lambda r, f=f: pipeline.prepare(r, P, PlannerConfig(start_time_fraction=f)))(request)
+                for f in (0.0, 0.5, 1.0)}  # fmt: skip
+    t_g, t_hi = float(prepared[0.0].x0[14]), float(prepared[0.0].problem.t_hi)
+    pred = predictmod.predict(pos, vel, None, P, dt=0.01, horizon=1.6, integrator="rk4", events="table")
+    assert abs(t_g - float(strike.hitting_window(pred, Q_CENTRE, P).t_guess)) < 1e-12
+    assert t_hi - t_g > 0.05  # the test means something: the guess lies well inside the window
+    assert abs(float(prepared[0.5].x0[14]) - (t_g + 0.5 * (t_hi - t_g))) < 1e-12
+    assert abs(float(prepared[1.0].x0[14]) - t_hi) < 1e-12
+    for f in (0.5, 1.0):  # the posture is the IK at the new time: the racket meets the ball there
+        x0, prob = prepared[f].x0, prepared[f].problem
+        assert float(jnp.max(jnp.abs(focused.equalities(x0, prob)[:3]))) < 2e-2
+
+
 def test_hitting_window_ends_do_not_depend_on_the_sampling_step():
     # The window's ends and the guess are located between samples: a 10 ms prediction gives the same
     # window as a 0.5 ms one of the same flight to a fraction of a millisecond (not to the 10 ms grid).
