@@ -12,14 +12,6 @@ rule) it evaluates ``false_fn`` for the whole batch, then ``true_fn`` only on th
 holds, gathered into chunks of ``chunk_size(width)`` elements (8) in a loop that runs as many chunks as are
 needed, and scatters their results back. Each element's result is its own branch's, computed by the same
 vmapped arithmetic on a narrower batch.
-
-That pays on the CPU only. On a GPU a batched ``eigh`` costs about the same at any width (2 ms for 25 000
-15 × 15 matrices on an H200, 0.5 ms for 1 000) while every chunk of the loop is a sequence of kernel
-launches: one round of 8 Focused-Player iterations at width 25 000 took 1.65 s compacted against 90 ms
-with both branches computed for every element (H200, float64, 2026-12-22,
-``benchmarks/gpu_profile_plan.py``; the Defensive Player 4.6 s against 0.14 s). So on any backend but the
-CPU (``jax.default_backend()`` when the batched program is traced) ``lane_cond`` batches as ``lax.cond``
-does: both branches for every element, then a select.
 """
 
 from __future__ import annotations
@@ -60,9 +52,6 @@ def lane_cond(pred, true_fn, false_fn, operand):
         )
         if not pred_batched:  # one predicate for the whole batch: a real conditional
             out = lax.cond(pred, jax.vmap(true_fn), jax.vmap(false_fn), operand)
-            return out, jax.tree.map(lambda _: True, out)
-        if jax.default_backend() != "cpu":  # an accelerator: both branches and a select (module doc)
-            out = jax.vmap(lambda p, o: lax.cond(p, true_fn, false_fn, o))(pred, operand)
             return out, jax.tree.map(lambda _: True, out)
         out = jax.vmap(false_fn)(operand)
         size = chunk_size(width)
