@@ -126,40 +126,22 @@ def profile(player: str, width: int, reps: int, dtype) -> dict:
             )
         )
         out[name] = timed(run, states, reps=reps)
+    bounds = jax.vmap(strike.bounds)(prep.problem)
+
+    def solve_all():
+        return jax.block_until_ready(
+            solve_many(
+                call.objective, prep.x0, prep.problem, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
+                lagrangian_hessian=call.lagrangian_hessian, bounds=bounds, config=call.config,
+                valid=prep.valid, lanes=config.lanes, steps=config.lane_steps,
+            )
+        )  # fmt: skip
+
     start = time.perf_counter()
-    sol = solve_many(
-        call.objective,
-        prep.x0,
-        prep.problem,
-        eq=call.eq,
-        ineq=call.ineq,
-        residuals=call.residuals,
-        lagrangian_hessian=call.lagrangian_hessian,
-        bounds=jax.vmap(strike.bounds)(prep.problem),
-        config=call.config,
-        valid=prep.valid,
-        lanes=config.lanes,
-        steps=config.lane_steps,
-    )
-    jax.block_until_ready(sol)
+    solve_all()  # compiles the rounds
     first = time.perf_counter() - start
     start = time.perf_counter()
-    sol = jax.block_until_ready(
-        solve_many(
-            call.objective,
-            prep.x0,
-            prep.problem,
-            eq=call.eq,
-            ineq=call.ineq,
-            residuals=call.residuals,
-            lagrangian_hessian=call.lagrangian_hessian,
-            bounds=jax.vmap(strike.bounds)(prep.problem),
-            config=call.config,
-            valid=prep.valid,
-            lanes=config.lanes,
-            steps=config.lane_steps,
-        )
-    )
+    sol = solve_all()
     out["solve (lanes)"] = (first, time.perf_counter() - start)
     it = np.asarray(sol.iterations)
     out["iterations"] = {"mean": float(it.mean()), "max": int(it.max()), "p90": float(np.percentile(it, 90))}
