@@ -27,6 +27,8 @@ __all__ = [
     "limit_constraints",
     "joint_hessian",
     "racket_curvature",
+    "HitState",
+    "hit_state",
     "effort",
     "bounds",
     "hitting_window",
