@@ -95,45 +95,23 @@ def profile(player: str, width: int, reps: int, dtype) -> dict:
 
     out["evaluate"] = timed(jax.jit(jax.vmap(evaluate_one)), prep.x0, prep.problem, reps=reps)
 
-    def init_one(p, cfg):
-        return constrained.init(
-            call.objective,
-            p.x0,
-            p.problem,
-            eq=call.eq,
-            ineq=call.ineq,
-            residuals=call.residuals,
-            bounds=strike.bounds(p.problem),
-            config=cfg,
-            valid=p.valid,
-        )
-
+    fns = dict(eq=call.eq, ineq=call.ineq, residuals=call.residuals)  # the player's problem, as the planner passes it
+    init_one = lambda p, cfg: constrained.init(
+        call.objective, p.x0, p.problem, **fns, bounds=strike.bounds(p.problem), config=cfg, valid=p.valid
+    )
     for name, compact in (("round (compact)", True), ("round (select)", False)):
         cfg = dataclasses.replace(call.config, compact_branches=compact)
         states = jax.jit(jax.vmap(partial(init_one, cfg=cfg)))(prep)
-        run = jax.jit(
-            jax.vmap(
-                lambda s, cfg=cfg: constrained.run(
-                    call.objective,
-                    s,
-                    eq=call.eq,
-                    ineq=call.ineq,
-                    residuals=call.residuals,
-                    lagrangian_hessian=call.lagrangian_hessian,
-                    config=cfg,
-                    steps=8,
-                )
-            )
-        )
+        run_one = partial(constrained.run, call.objective, **fns, lagrangian_hessian=call.lagrangian_hessian)
+        run = jax.jit(jax.vmap(partial(run_one, config=cfg, steps=8)))
         out[name] = timed(run, states, reps=reps)
     bounds = jax.vmap(strike.bounds)(prep.problem)
 
     def solve_all():
         return jax.block_until_ready(
             solve_many(
-                call.objective, prep.x0, prep.problem, eq=call.eq, ineq=call.ineq, residuals=call.residuals,
-                lagrangian_hessian=call.lagrangian_hessian, bounds=bounds, config=call.config,
-                valid=prep.valid, lanes=config.lanes, steps=config.lane_steps,
+                call.objective, prep.x0, prep.problem, **fns, lagrangian_hessian=call.lagrangian_hessian,
+                bounds=bounds, config=call.config, valid=prep.valid, lanes=config.lanes, steps=config.lane_steps,
             )
         )  # fmt: skip
 
