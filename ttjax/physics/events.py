@@ -35,6 +35,7 @@ __all__ = [
     "secant_root",
     "event_root",
     "interpolate",
+    "crosses_table_plane",
     "table_crossing",
     "Event",
     "empty_event",
@@ -109,6 +110,12 @@ def interpolate(x0, v0, x1, v1, dt, tau):
     return pos, vel
 
 
+def crosses_table_plane(x0, x1, params: Params):
+    """Whether a step from x0 to x1 crosses the table-top plane z = z_T + r_B downwards, (...,) bool."""
+    top = params.table.z + params.ball.ball_radius
+    return (x0[..., 2] - top > 0) & (x1[..., 2] - top <= 0)
+
+
 def table_crossing(x0, v0, x1, v1, dt, params: Params, newton_steps: int = 3):
     """Downward crossing of the table-top plane z = z_T + r_B inside a step (anywhere, on or off the table).
 
@@ -118,7 +125,7 @@ def table_crossing(x0, v0, x1, v1, dt, params: Params, newton_steps: int = 3):
     f0, f1 = x0[..., 2] - top, x1[..., 2] - top
     tau = event_root(f0, f1, v0[..., 2] * dt, v1[..., 2] * dt, newton_steps)
     xc, vc = interpolate(x0, v0, x1, v1, dt, tau)
-    return (f0 > 0) & (f1 <= 0), tau, xc, vc
+    return crosses_table_plane(x0, x1, params), tau, xc, vc
 
 
 # Events along a flight ---------------------------------------------------------------------------------
@@ -200,8 +207,7 @@ def flight_step(
     x1, v1 = step(x0, v0, spin, dt, ball)
 
     # Table-top plane: first downward crossing of z = z_T + r_B, anywhere (the "landing" of a flight).
-    top = table.z + ball.ball_radius
-    crosses = state.active & (x0[..., 2] - top > 0) & (x1[..., 2] - top <= 0)  # table_crossing's test
+    crosses = state.active & crosses_table_plane(x0, x1, params)
 
     def table_part(x1, v1):
         _, tau, xc, vc = table_crossing(x0, v0, x1, v1, dt, params)
