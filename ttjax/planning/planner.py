@@ -159,6 +159,12 @@ def _prepare_flat(
 @partial(jax.jit, static_argnames=("player", "config"))
 def _solve_flat(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     fn = lambda p: pipeline.solve_prepared(p._replace(problem=p.problem._replace(params=params)), player, config)
+    if prep.x0.shape[0] == 1:
+        # One ball: unbatched, so that the iteration's rare branches (a second trust-region solve on a face
+        # of the box or another piece of the model) stay conditionals taken only when needed; under a vmap of
+        # width one they are ``lane_cond``'s gather/scatter loops. 0.106 against 0.17 ms a Focused-Player
+        # iteration on one CPU core (2026-12-22).
+        return jax.tree_util.tree_map(lambda a: a[None], fn(jax.tree_util.tree_map(lambda a: a[0], prep)))
     return jax.vmap(fn)(prep)
 
 
