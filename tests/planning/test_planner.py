@@ -265,10 +265,16 @@ def test_compile_planner_runs_without_recompiling():
         planner(Q_CENTRE[None], jnp.zeros((1, 7)), z3, z3, z3, z3, jnp.zeros(1), {}, Q_CENTRE[None])
 
 
+@pytest.mark.parametrize("name", ["focused_start_fraction", "defensive_start_fraction"])
 @pytest.mark.parametrize("value", [-0.1, 1.5, True, float("nan")])
-def test_planner_config_checks_start_time_fraction(value):
-    with pytest.raises(ValueError, match="^start_time_fraction: "):
-        PlannerConfig(start_time_fraction=value)
+def test_planner_config_checks_start_fractions(name, value):
+    with pytest.raises(ValueError, match=f"^{name}: "):
+        PlannerConfig(**{name: value})
+
+
+def test_start_fraction_is_the_players_own():
+    config = PlannerConfig(focused_start_fraction=0.25, defensive_start_fraction=0.75)
+    assert (config.start_fraction("focused"), config.start_fraction("defensive")) == (0.25, 0.75)
 
 
 @pytest.mark.slow
@@ -281,8 +287,16 @@ def test_cold_start_time_is_moved_the_configured_fraction_towards_the_window_end
     request = StrikeRequest(
         Q_CENTRE, jnp.zeros(7), pos, vel, jnp.zeros(3), targets.default_goal(P), jnp.asarray(0.6), Q_CENTRE
     )
-    prepared = {f: jax.jit(lambda r, f=f: pipeline.prepare(r, P, PlannerConfig(start_time_fraction=f)))(request)
-                for f in (0.0, 0.5, 1.0)}  # fmt: skip
+    # each player starts at its own fraction: the Focused Player's 0 and 0.5, the Defensive Player's 1
+    configs = {0.0: ("focused", 0.0, 1.0), 0.5: ("focused", 0.5, 1.0), 1.0: ("defensive", 0.0, 1.0)}
+    prepared = {
+        f: jax.jit(
+            lambda r, player=player, fp=fp, dp=dp: pipeline.prepare(
+                r, P, PlannerConfig(focused_start_fraction=fp, defensive_start_fraction=dp), player=player
+            )
+        )(request)
+        for f, (player, fp, dp) in configs.items()
+    }
     t_g, t_hi = float(prepared[0.0].x0[14]), float(prepared[0.0].problem.t_hi)
     pred = predictmod.predict(pos, vel, None, P, dt=0.01, horizon=1.6, integrator="rk4", events="table")
     assert abs(t_g - float(strike.hitting_window(pred, Q_CENTRE, P).t_guess)) < 1e-12

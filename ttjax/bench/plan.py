@@ -6,7 +6,7 @@
   gun balls;
 * throughput: strikes per second for several batch sizes, with compile times: each planner compiled from
   scratch (``jax.clear_caches`` first: JAX keeps compiled programs in memory, so a second compile of the same
-  shapes, e.g. batch 1 after the latency section, or the prepare stage the two players share, would measure
+  shapes, e.g. batch 1 after the latency section, would measure
   only a cache look-up), and batch 1 compiled once for latency and throughput;
 * success: balls from the ball-gun distributions of docs/frame.md (left, centre, right; std 0.05 on
   position and velocity), the arm starting from the MPI posture of the same name, one plan from the true

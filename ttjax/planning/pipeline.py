@@ -5,7 +5,7 @@
 2. find the admissible hitting window (after a legal bounce on the robot's court, ball within reach);
 3. compute the desired racket quantities over the window (BVP (21) and inverted contact model (16));
 4. initialise by IK at the guessed hitting time, moved towards the window's end
-   (``PlannerConfig.start_time_fraction``), or from a previous ``Plan`` (online corrections);
+   (``PlannerConfig.start_fraction``, per player), or from a previous ``Plan`` (online corrections);
 5. solve the player's constrained problem with ``ttjax.optim.constrained`` (augmented Lagrangian);
 6. check the joint limits densely along strike and return and set the per-ball status.
 
@@ -82,6 +82,7 @@ def prepare(
     config: PlannerConfig = PlannerConfig(),  # noqa: B008 (frozen, hashable)
     init: Plan | None = None,
     cov: jax.Array | None = None,
+    player: str = "focused",
 ) -> Prepared:
     """Steps 1–4 of the pipeline for one ball: prediction, hitting window, desired racket quantities, x₀.
 
@@ -95,6 +96,9 @@ def prepare(
     ``cov``: the ball state's covariance (6, 6) for a robust plan (checked by the caller,
     ``robust.check_covariance``): its sigma points are predicted on the same grid
     (``robust.propagate``) into ``problem.sigma``; None: the mean-state plan (``problem.sigma`` None).
+
+    ``player``: the optimising player ("focused" or "defensive") whose cold start this is: its hitting time
+    starts ``config.start_fraction(player)`` of the way from the window's guess to its end.
     """
     request, ball_ok, inputs_ok = strikemod.sanitize_request(request, params, config.t_land)
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
@@ -107,7 +111,7 @@ def prepare(
     table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
     t_hi = jnp.maximum(jnp.minimum(window.t_hi, t_max), window.t_lo)
     t_guess = jnp.minimum(window.t_guess, t_hi)
-    t_guess = t_guess + config.start_time_fraction * (t_hi - t_guess)  # late in the window: nearer the optimum
+    t_guess = t_guess + config.start_fraction(player) * (t_hi - t_guess)  # late in the window: nearer the optimum
     x_ik, face_ik, _ = strikemod.initial_guess(table, q0, t_guess, params, comfort=q_rest)
 
     if init is not None:
@@ -269,4 +273,4 @@ def plan_one(
     ``init``: a previous ``Plan`` whose (q_f, q̇_f, T, face, multipliers) start the solver (T measured
     from this plan's start: shift it by the time elapsed since the previous plan was made).
     """
-    return solve_prepared(prepare(request, params, config, init), player, config)
+    return solve_prepared(prepare(request, params, config, init, player=player), player, config)

@@ -7,7 +7,7 @@ jittable); ``get_player`` maps a name to it: "focused" and "defensive" ([K18] §
 batched API use the same players.
 
 Batches: the optimising players run in jitted stages (prediction and set-up, then the solve), which compile
-separately — much faster than one large program, and the first is shared by both players. A batch larger
+separately — much faster than one large program (the first per player: their cold starts differ). A batch larger
 than ``PlannerConfig.lanes`` is solved in refilled lanes (``ttjax.optim.batch.solve_many``), so it costs
 about the sum of its balls' iterations rather than its slowest ball's times the batch size; a ball's plan is
 the one a plain batched solve gives, up to the rounding of batched arithmetic at another width. The VHP
@@ -139,12 +139,12 @@ def plan_one(
     return p.plan_one(request, params, PlannerConfig() if config is None else config, init if p.warm_start else None)
 
 
-@partial(jax.jit, static_argnames=("config",))
+@partial(jax.jit, static_argnames=("config", "player"))
 def _prepare_flat(
-    request: StrikeRequest, params: Params, init: Plan | None, cov=None, *, config: PlannerConfig
+    request: StrikeRequest, params: Params, init: Plan | None, cov=None, *, config: PlannerConfig, player: str
 ) -> Prepared:
     def one(r, i, c):
-        prep = pipeline.prepare(r, params, config, i, c)
+        prep = pipeline.prepare(r, params, config, i, c, player=player)
         return prep._replace(problem=prep.problem._replace(params=None))  # shared: not batched
 
     if request.ball_pos.shape[0] == 1:
@@ -240,7 +240,7 @@ def _cold_multipliers(prep: Prepared, params: Params, player: str, config: Plann
 
 def _plan_flat(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config, cov=None) -> Plan:
     """Batched planning of an optimising player in its jitted stages (see module doc)."""
-    prep = _prepare_flat(request, params, init, cov, config=config)
+    prep = _prepare_flat(request, params, init, cov, config=config, player=player)
     if prep.multipliers is None:
         prep = prep._replace(multipliers=_cold_multipliers(prep, params, player, config))
     return _solve_stage(prep, params, player=player, config=config)
@@ -411,12 +411,16 @@ def compile_planner(
     init_spec = None
     if warm_start:
         init_spec = jax.eval_shape(
-            lambda r, p: _solve_flat(_prepare_flat(r, p, None, config=config), p, player=player, config=config),
+            lambda r, p: _solve_flat(
+                _prepare_flat(r, p, None, config=config, player=player), p, player=player, config=config
+            ),
             request_spec,
             params_spec,
         )
-    prep_exe = _prepare_flat.lower(request_spec, params_spec, init_spec, config=config).compile()
-    prep_spec = jax.eval_shape(lambda *a: _prepare_flat(*a, config=config), request_spec, params_spec, init_spec)
+    prep_exe = _prepare_flat.lower(request_spec, params_spec, init_spec, config=config, player=player).compile()
+    prep_spec = jax.eval_shape(
+        lambda *a: _prepare_flat(*a, config=config, player=player), request_spec, params_spec, init_spec
+    )
     if lane_count(batch, config) < batch:
         # The lanes' driver is a host loop over jitted rounds: compile them now with one call on a batch of
         # invalid balls (every lane finishes at once), so that the first real call does not compile.

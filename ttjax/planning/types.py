@@ -192,16 +192,20 @@ class PlannerConfig:
       robust_iterations: iteration budget of a robust plan (its hitting time moves further from the
         initial guess than the mean plan's: measured 20–35 iterations on average against 9–24 in the
         [K18] Fig. 9a setting, docs/gradients.md#robust-plans).
-      start_time_fraction: where a cold plan's hitting time T₀ starts (the IK start (64) is solved at it):
-        the window's guess t_g (the ball crossing the racket's current y, ``strike.hitting_window``) moved
-        this fraction of the way to the window's end t_hi, T₀ = t_g + f (t_hi − t_g). The optimal T lies late
-        in the window (a longer strike needs less acceleration): at t_hi for 52 of 59 Defensive and 14 of 59
-        Focused Player gun balls (f = 0.5), for the Focused Player a median 0.13 s after t_g, so a start at
-        t_g spends iterations walking T there. Measured (``benchmarks/solver_trace.py count``, 60 latency gun balls,
-        median / mean iterations, cold): f = 0 (the crossing): FP 17.5 / 19.9, DP 32.5 / 39.8; 0.5: FP 13 /
-        17.7, DP 26 / 32.1; 0.75: FP 12.5 / 18.6, DP 21 / 22.7; 1 (t_hi): FP 13 / 20.0 with 4 of 59 failing,
-        DP 20.5 / 21.8. 0.5, not 0.75: with 0.75 the Focused Player returned 287 of 290 valid no-spin balls of
-        the success protocol (3 INFEASIBLE; 0.5: 290, f = 0: 289). A warm start (``init``) keeps its own T.
+      focused_start_fraction, defensive_start_fraction: where a cold plan's hitting time T₀ starts, per
+        player (``start_fraction``; the IK start (64) is solved at it): the window's guess t_g (the ball
+        crossing the racket's current y, ``strike.hitting_window``) moved this fraction of the way to the
+        window's end t_hi, T₀ = t_g + f (t_hi − t_g). The optimal T lies late in the window (a longer strike
+        needs less acceleration): at t_hi for 52 of 59 Defensive and 14 of 59 Focused Player gun balls
+        (f = 0.5), for the Focused Player a median 0.13 s after t_g, so a start at t_g spends iterations
+        walking T there. Measured (``benchmarks/solver_trace.py count``, 60 latency gun balls, median / mean
+        iterations, cold): f = 0 (the crossing): FP 17.5 / 19.9, DP 32.5 / 39.8; 0.5: FP 13 / 17.7, DP 26 /
+        32.1; 0.75: FP 12.5 / 18.6, DP 21 / 22.7; 1 (t_hi): FP 13 / 20.0 with 4 of 59 failing, DP 20.5 / 21.8.
+        The Focused Player's 0.5, not 0.75: with 0.75 it returned 287 of 290 valid no-spin balls of the
+        success protocol (3 INFEASIBLE; 0.5: 290, f = 0: 289). The Defensive Player's 1: on the success
+        protocol (3 guns × 100 balls, seed 3) it returned 290 of 290 valid balls, all CONVERGED, and with
+        3000 rpm topspin 300 of 300 (298 CONVERGED), against 290 (285) and 300 (289) at 0.5 (2026-12-22).
+        A warm start (``init``) keeps its own T.
       solver: the augmented-Lagrangian configuration (``max_iterations`` is the Focused Player's budget;
         ``compact_branches`` on: see ``constrained.SolverConfig``).
         Tolerance 1e-4: 0.1 mm on the racket position, 1 mm/s on its velocity, 1e-4 of a limit — far inside
@@ -231,12 +235,17 @@ class PlannerConfig:
     lane_steps: int = 8
     robust_weight: float = 1.0
     robust_iterations: int = 200
-    start_time_fraction: float = 0.5
+    focused_start_fraction: float = 0.5
+    defensive_start_fraction: float = 1.0
 
     @property
     def defensive_margins(self) -> tuple[float, float, float]:
         """(side and far edges, net line, net clearance) of the Defensive Player, m (``StrikeProblem.margins``)."""
         return (self.defensive_landing_margin, self.defensive_net_line_margin, self.defensive_net_clearance)
+
+    def start_fraction(self, player: str) -> float:
+        """The cold start's fraction of the hitting window of an optimising player ("focused" or "defensive")."""
+        return self.defensive_start_fraction if player == "defensive" else self.focused_start_fraction
 
     def __post_init__(self):
         for name in ("defensive_landing_margin", "defensive_net_line_margin", "defensive_net_clearance"):
@@ -251,9 +260,10 @@ class PlannerConfig:
         it = self.robust_iterations
         if isinstance(it, bool) or not isinstance(it, int) or it < 1:
             raise ValueError(f"robust_iterations: expected a positive int, got {it!r}")
-        f = self.start_time_fraction
-        if isinstance(f, bool) or not isinstance(f, int | float) or not 0.0 <= f <= 1.0:
-            raise ValueError(f"start_time_fraction: expected a number in [0, 1], got {f!r}")
+        for name in ("focused_start_fraction", "defensive_start_fraction"):
+            f = getattr(self, name)
+            if isinstance(f, bool) or not isinstance(f, int | float) or not 0.0 <= f <= 1.0:
+                raise ValueError(f"{name}: expected a number in [0, 1], got {f!r}")
         w = self.robust_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
             raise ValueError(f"robust_weight: expected a finite number >= 0, got {w!r}")
