@@ -272,6 +272,21 @@ def test_planner_config_checks_start_fractions(name, value):
         PlannerConfig(**{name: value})
 
 
+def test_batch_mode_follows_the_config_and_the_backend():
+    from ttjax.planning.planner import batch_mode
+
+    auto = PlannerConfig()
+    assert jax.default_backend() == "cpu"  # the suite runs on the CPU; on a GPU "auto" is "lanes" for both
+    assert [batch_mode(1, auto, p) for p in ("focused", "defensive")] == ["one", "one"]
+    assert batch_mode(100, auto, "focused") == "sequential"
+    assert batch_mode(100, auto, "defensive") == "lanes"  # 25 lanes (a quarter of the batch)
+    assert batch_mode(6, auto, "defensive") == "vmap"  # no more balls than lanes (at least 8)
+    assert batch_mode(100, PlannerConfig(batch_solve="lanes"), "focused") == "lanes"
+    assert batch_mode(100, PlannerConfig(batch_solve="sequential"), "defensive") == "sequential"
+    with pytest.raises(ValueError, match="^batch_solve: expected one of auto, sequential, lanes, got 'map'"):
+        PlannerConfig(batch_solve="map")
+
+
 def test_start_fraction_is_the_players_own():
     config = PlannerConfig(focused_start_fraction=0.25, defensive_start_fraction=0.75)
     assert (config.start_fraction("focused"), config.start_fraction("defensive")) == (0.25, 0.75)

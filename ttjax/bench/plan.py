@@ -285,7 +285,10 @@ def run(
             cfg = dataclasses.replace(cfg, focused_hessian=hessian, defensive_hessian=hessian)
         if lanes == "off":  # every batch one vmapped solve: it runs until its slowest ball is done
             label = f"{label}/one-vmap"
-            cfg = dataclasses.replace(cfg, lanes=NO_LANES)
+            cfg = dataclasses.replace(cfg, batch_solve="lanes", lanes=NO_LANES)
+        elif lanes in ("sequential", "lanes"):
+            label = f"{label}/{lanes}"
+            cfg = dataclasses.replace(cfg, batch_solve=lanes)
         if branches == "select":  # the rare second solves computed for every ball of a batch
             label = f"{label}/select"
             cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compact_branches=False))

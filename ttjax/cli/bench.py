@@ -94,8 +94,9 @@ def bench_plan(
     ),
     lanes: str = typer.Option(
         "default",
-        help="Comma-separated batched-solve modes to compare: default (refilled lanes, a quarter of the batch), "
-        "off (one vmap per batch).",
+        help="Comma-separated batched-solve modes to compare: default (PlannerConfig.batch_solve 'auto': one "
+        "ball after the other on the CPU, refilled lanes elsewhere), sequential, lanes (refilled lanes, a quarter "
+        "of the batch), off (one vmap per batch).",
     ),
     branches: str = typer.Option(
         "default",
@@ -105,7 +106,7 @@ def bench_plan(
 ) -> None:
     """Planner latency (median/p90), throughput (strikes/s) and verified success per gun side."""
     hessians = choices(hessian, "--hessian", ("default", "structured", "exact"))
-    lane_modes = choices(lanes, "--lanes", ("default", "off"))
+    lane_modes = choices(lanes, "--lanes", ("default", "sequential", "lanes", "off"))
     branch_modes = choices(branches, "--branches", ("default", "select"))
     names = choices(players, "--players", ("focused", "defensive"))
     at_least(latency_balls, "--latency-balls", 0)

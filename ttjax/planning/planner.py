@@ -48,6 +48,7 @@ __all__ = [
     "player_names",
     "vhp_plane",
     "PROGRAMS",
+    "batch_mode",
 ]
 
 PlayerName = Literal["focused", "defensive", "vhp"]
@@ -159,12 +160,15 @@ def _prepare_flat(
 @partial(jax.jit, static_argnames=("player", "config"))
 def _solve_flat(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     fn = lambda p: pipeline.solve_prepared(p._replace(problem=p.problem._replace(params=params)), player, config)
-    if prep.x0.shape[0] == 1:
+    mode = batch_mode(prep.x0.shape[0], config, player)
+    if mode == "one":
         # One ball: unbatched, so that the iteration's rare branches (a second trust-region solve on a face
         # of the box or another piece of the model) stay conditionals taken only when needed; under a vmap of
         # width one they are ``lane_cond``'s gather/scatter loops. 0.106 against 0.17 ms a Focused-Player
         # iteration on one CPU core (2026-12-22).
         return jax.tree_util.tree_map(lambda a: a[None], fn(jax.tree_util.tree_map(lambda a: a[0], prep)))
+    if mode == "sequential":  # one ball after the other, each solved as alone (``PlannerConfig.batch_solve``)
+        return jax.lax.map(fn, prep)
     return jax.vmap(fn)(prep)
 
 
@@ -193,6 +197,22 @@ def lane_count(batch: int, config: PlannerConfig) -> int:
     return batchmod.default_lanes(batch) if config.lanes is None else min(int(config.lanes), batch)
 
 
+def batch_mode(batch: int, config: PlannerConfig, player: str) -> str:
+    """How the solve stage runs ``batch`` balls of ``player`` (``PlannerConfig.batch_solve``): "one" (a
+    single ball, unbatched), "sequential" (one ball after the other in one program, ``lax.map``), "lanes"
+    (refilled lanes, ``ttjax.optim.batch.solve_many``) or "vmap" (one vmapped solve: no more balls than
+    lanes). "auto" is "sequential" for the Focused Player on the CPU (``jax.default_backend()``), "lanes"
+    otherwise."""
+    if batch == 1:
+        return "one"
+    mode = config.batch_solve
+    if mode == "auto":
+        mode = "sequential" if player == "focused" and jax.default_backend() == "cpu" else "lanes"
+    if mode == "lanes" and lane_count(batch, config) >= batch:
+        return "vmap"
+    return mode
+
+
 def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     """The solve stage in refilled lanes (``ttjax.optim.batch.solve_many``), then the plans' statuses."""
     call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
@@ -217,7 +237,7 @@ def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: Planner
 
 def _solve_stage(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     traced = isinstance(prep.x0, jax.core.Tracer)  # under a caller's jit: no host loop, one vmapped solve
-    if not traced and lane_count(prep.x0.shape[0], config) < prep.x0.shape[0]:
+    if not traced and batch_mode(prep.x0.shape[0], config, player) == "lanes":
         return _solve_lanes(prep, params, player=player, config=config)
     return _solve_flat(prep, params, player=player, config=config)
 
@@ -421,7 +441,7 @@ def compile_planner(
     prep_spec = jax.eval_shape(
         lambda *a: _prepare_flat(*a, config=config, player=player), request_spec, params_spec, init_spec
     )
-    if lane_count(batch, config) < batch:
+    if batch_mode(batch, config, player) == "lanes":
         # The lanes' driver is a host loop over jitted rounds: compile them now with one call on a batch of
         # invalid balls (every lane finishes at once), so that the first real call does not compile.
         dummy = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), prep_spec)  # valid False: no iterations

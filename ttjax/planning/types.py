@@ -24,7 +24,20 @@ from ttjax.optim import constrained
 from ttjax.params import Params
 from ttjax.planning import trajectory
 
-__all__ = ["PlanStatus", "Plan", "status_name", "status_reason", "PlannerConfig", "StrikeRequest", "Player", "PlanFn"]
+__all__ = [
+    "PlanStatus",
+    "Plan",
+    "status_name",
+    "status_reason",
+    "PlannerConfig",
+    "BATCH_SOLVES",
+    "StrikeRequest",
+    "Player",
+    "PlanFn",
+]
+
+BATCH_SOLVES = ("auto", "sequential", "lanes")
+"""The values of ``PlannerConfig.batch_solve``."""
 
 
 class PlanStatus(enum.IntEnum):
@@ -180,6 +193,16 @@ class PlannerConfig:
         task margins, m ([K18] (44–49); docs/players.md#defensive-player): its landing set is the opponent's
         court ``defensive_landing_margin`` inside the side and far edges and ``defensive_net_line_margin``
         behind the net line, its net set starts ``defensive_net_clearance`` above the net's top (+ r_B).
+      batch_solve: how a batch of balls is solved (``ttjax.planning.planner.batch_mode``): "sequential", one
+        ball after the other in one compiled program (``lax.map``), each exactly as alone; "lanes", refilled
+        lanes (below) or one vmapped solve; "auto" (default): "sequential" for the Focused Player on the CPU,
+        "lanes" otherwise. On the CPU a vmapped Focused-Player iteration costs per ball about what an
+        unbatched one costs (a batched ``eigh`` is a LAPACK call per matrix, and XLA:CPU's batched
+        small-matrix arithmetic is not cheaper per ball), while lanes pay for finished balls until their
+        round ends and for the tail of the last wave; the Defensive Player's evaluation (the return's flight,
+        a loop of RK4 steps) is cheaper per ball batched. Measured (2-core CPU, one core, the other busy,
+        300 gun balls, ``ttjax bench plan --batches 300 --lanes default,lanes``): Focused Player 144
+        strikes/s sequential against 125 in lanes (compile 32 against 52 s), Defensive Player 57 against 83.
       lanes, lane_steps: a batch of more balls than ``lanes`` is solved in ``lanes`` refilled lanes,
         ``lane_steps`` iterations per round (``ttjax.optim.batch.solve_many``): the batch then costs about the
         sum of its balls' iterations instead of its slowest ball's times the batch size. None: a quarter of
@@ -231,6 +254,7 @@ class PlannerConfig:
     defensive_landing_margin: float = 0.2
     defensive_net_line_margin: float = 0.6
     defensive_net_clearance: float = 0.15
+    batch_solve: str = "auto"
     lanes: int | None = None
     lane_steps: int = 8
     robust_weight: float = 1.0
@@ -252,6 +276,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value < math.inf:
                 raise ValueError(f"{name}: expected a finite distance >= 0 m, got {value!r}")
+        if self.batch_solve not in BATCH_SOLVES:
+            raise ValueError(f"batch_solve: expected one of {', '.join(BATCH_SOLVES)}, got {self.batch_solve!r}")
         lanes_ok = self.lanes is None or (isinstance(self.lanes, int) and not isinstance(self.lanes, bool))
         if not lanes_ok or (self.lanes is not None and self.lanes < 1):
             raise ValueError(f"lanes: expected None or a positive int, got {self.lanes!r}")
