@@ -429,6 +429,23 @@ def compile_planner(
     names = StrikeRequest._fields
     expected = {name: s.shape for name, s in zip(names, request_spec, strict=True)}
     kind_expected = jnp.dtype(dtype)
+    resident = []  # [(params, its device copy)]: the last Params of host numbers passed, converted once
+
+    def on_device(params: Params) -> Params:
+        """``params`` with device-array leaves, converted once per distinct Params of host numbers: each
+        program otherwise transfers a Python-float Params leaf by leaf on every call (62 leaves, ≈ 0.15 ms
+        of the prepare and again of the solve stage on one CPU core, 2026-12-22)."""
+        if resident and resident[0][0] is params:
+            return resident[0][1]
+        on_host = [not isinstance(a, jax.Array) for a in jax.tree_util.tree_leaves(params)]
+        if not any(on_host):
+            return params
+        if all(on_host) and resident and resident[0][0] == params:  # an equal Params of host numbers
+            return resident[0][1]
+        converted = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), params)
+        if all(on_host):
+            resident[:] = [(params, converted)]
+        return converted
 
     def planner(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest, init=None):
         if warm_start and init is None:
@@ -443,6 +460,7 @@ def compile_planner(
                     f"{name}: this planner was compiled for shape {expected[name]} {kind_expected.name}, "
                     f"got {shape} {kind.name}"
                 )
+        params = on_device(params)
         return solve_exe(prep_exe(request, params, init), params)
 
     return planner
