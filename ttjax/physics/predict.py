@@ -61,13 +61,15 @@ def fly(
     store: bool,
     net: bool = True,
     floor: bool = True,
+    unroll: int = 1,
 ):
     """Fly balls from (pos, vel) (..., 3) for ``n_steps`` steps of ``dt`` with ``events.flight_step``.
 
     ``integrator`` "symplectic" or "rk4"; ``table_bounce``, ``net``, ``floor`` (static) switch those
-    events (see ``flight_step``); ``store``: also return the path. Returns (final ``Flight``, table, net and
-    floor ``Event``s — where one did not occur, its fields hold the final state at time ``n_steps·dt`` — and
-    the path ((n_steps, ..., 3) positions, velocities) or None).
+    events (see ``flight_step``); ``store``: also return the path; ``unroll`` (static): steps per iteration
+    of the loop (the same steps and values; fewer sequential loop iterations, more compiled code). Returns
+    (final ``Flight``, table, net and floor ``Event``s — where one did not occur, its fields hold the final
+    state at time ``n_steps·dt`` — and the path ((n_steps, ..., 3) positions, velocities) or None).
     """
     step = stepper(integrator)
     _check_vectors(pos=pos, vel=vel, spin=spin)
@@ -81,7 +83,7 @@ def fly(
         new = flight_step(state, k * dt, spin, params, dt, step, table_bounce, net, floor)
         return new, ((new.pos, new.vel) if store else None)
 
-    final, path = jax.lax.scan(body, init, jnp.arange(n_steps, dtype=dtype))
+    final, path = jax.lax.scan(body, init, jnp.arange(n_steps, dtype=dtype), unroll=unroll)
 
     def finish(event: Event) -> Event:
         # Events that did not occur report the state at the end of the horizon (never NaN).
@@ -169,6 +171,7 @@ def predict(
     horizon: float = 1.0,
     integrator: Integrator = "symplectic",
     events: Events = "all",
+    unroll: int = 1,
 ) -> Prediction:
     """Predict a ball's flight over ``horizon`` seconds, bouncing on the table, with events.
 
@@ -185,6 +188,9 @@ def predict(
         (root, rebound (10–13), rest of the step) runs only in a step that crosses the table-top plane
         (``events.flight_step``), 0.31 ms for the planner's 160 steps on one core (0.47 ms when every step
         ran it).
+      unroll: integration steps per iteration of the loop (static; ``fly``): the same values. The planner's
+        single-ball preparation takes 4, one loop iteration costing µs on XLA:CPU: 0.30 → 0.26 ms for its
+        160 steps on one core (2026-12-22).
     Returns:
       A ``Prediction``; every field is finite, events that do not happen have ``occurred`` False.
     """
@@ -194,7 +200,7 @@ def predict(
         raise ValueError(f"events: unknown {events!r} (expected 'all' or 'table')")
     every = events == "all"
     final, table_ev, net_ev, floor_ev, (path_x, path_v) = fly(
-        pos, vel, spin, params, dt, n, integrator, table_bounce=True, store=True, net=every, floor=every
+        pos, vel, spin, params, dt, n, integrator, table_bounce=True, store=True, net=every, floor=every, unroll=unroll
     )
     x0 = jnp.broadcast_to(jnp.asarray(pos, final.pos.dtype), final.pos.shape)
     v0 = jnp.broadcast_to(jnp.asarray(vel, final.pos.dtype), final.pos.shape)

@@ -33,6 +33,7 @@ from ttjax.planning.players import defensive, focused
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
 __all__ = [
+    "PREDICTION_UNROLL",
     "PROBLEMS",
     "ROBUST_PROBLEMS",
     "Prepared",
@@ -64,6 +65,12 @@ ROBUST_PROBLEMS = {
 """The players with a robust plan (``ttjax.planning.robust``): the Focused Player with the expected squared
 racket–ball offset over the sigma points as least-squares residuals added to its effort (its exact Hessian
 by the dense forward-over-reverse pass)."""
+
+
+PREDICTION_UNROLL = 4
+"""Integration steps per loop iteration of the prediction (``predict.predict``'s ``unroll``): the same path,
+a quarter of the sequential loop iterations (each costs µs on XLA:CPU): 0.30 → 0.26 ms for the 160 steps of
+one ball on one core (2 steps: 0.26, 8: 0.28, 16: 0.35 ms; 2026-12-22)."""
 
 
 class Prepared(NamedTuple):
@@ -101,7 +108,15 @@ def prepare(
     dtype = q0.dtype
 
     pred = predictmod.predict(
-        ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
+        ball_pos,
+        ball_vel,
+        spin,
+        params,
+        dt=config.path_dt,
+        horizon=config.horizon,
+        integrator="rk4",
+        events="table",
+        unroll=PREDICTION_UNROLL,
     )
     window = strikemod.hitting_window(pred, q0, params)
     table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
