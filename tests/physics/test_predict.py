@@ -269,3 +269,20 @@ def test_table_only_events_keep_the_path_and_skip_the_others():
     assert float(jnp.min(table.pos[:, -1, 2])) < float(DEFAULT.table.floor_z)  # flies through the floor plane
     with pytest.raises(ValueError, match="events"):
         predictmod.predict(GUN_POS, GUN_VEL, events="net")
+
+
+def test_unrolled_prediction_is_the_same_flight():
+    # ``unroll`` only groups the steps per loop iteration (the planner's preparation takes 4): same path,
+    # same events, one ball at a time as the planner predicts (the table event a branch of the step).
+    pos, vel, spin = _gun_cases()
+    run = lambda unroll: jax.jit(
+        lambda x, v, w: predictmod.predict(
+            x, v, w, DEFAULT, dt=0.01, horizon=1.6, integrator="rk4", events="table", unroll=unroll
+        )
+    )
+    rolled, unrolled = run(1), run(4)
+    for i in range(pos.shape[0]):
+        a, b = rolled(pos[i], vel[i], spin[i]), unrolled(pos[i], vel[i], spin[i])
+        assert bool(b.bounced) and int(b.bounces) == int(a.bounces)
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=0, atol=1e-12)

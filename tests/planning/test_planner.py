@@ -1,5 +1,6 @@
 """Strike planning: constraints met by solved plans, statuses of invalid balls, batching, warm starts."""
 
+import dataclasses
 import functools
 
 import jax
@@ -257,6 +258,15 @@ def test_compile_planner_runs_without_recompiling():
         Q_CENTRE[None],
     )
     assert bool(out.ok[0])
+    # a Params of host numbers is converted once and kept: an equal Params, the device copy, or the same again
+    # give the same plan; another Params is not served the kept copy
+    ball = (Q_CENTRE[None], jnp.zeros((1, 7)), BALL_A[0][None], BALL_A[1][None], z3, targets.default_goal(P)[None])
+    other = dataclasses.replace(P, ball=dataclasses.replace(P.ball, drag=0.5 * P.ball.drag))
+    given = (ttjax.Params(), jax.tree.map(jnp.asarray, P), other, P)
+    plans = [planner(*ball, jnp.array([0.6]), params, Q_CENTRE[None]) for params in given]
+    for same in (plans[0], plans[1], plans[3]):
+        assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.all(a == b)), same, out))
+    assert not bool(jnp.all(plans[2].q_f == out.q_f)) and bool(plans[2].ok[0])
     with pytest.raises(ValueError, match=r"q0: this planner was compiled for shape \(1, 7\)"):  # other shapes
         planner(Q_CENTRE[None].repeat(2, 0), jnp.zeros((2, 7)), z3, z3, z3, z3, jnp.zeros(2), P, Q_CENTRE[None])
     with pytest.raises(ValueError, match=r"t_land: this planner was compiled for shape \(1,\)"):

@@ -309,6 +309,35 @@ def test_limit_violations():
             assert np.any(np.asarray(getattr(v, kind)) > 0.0), kind
 
 
+def test_closed_form_limit_check_is_the_sampled_check_at_every_instant():
+    # Cubics from rest-like starts to hitting states near and beyond the limits: the closed-form check
+    # (extrema 38–40) fails wherever 100 samples fail, and agrees with 4001 samples (a dense check) except
+    # within the dense grid's resolution of the threshold; non-finite coefficients fail.
+    wam = WAMParams()
+    rng = np.random.default_rng(3)
+    n = 200
+    lo, hi = np.asarray(wam.q_min), np.asarray(wam.q_max)
+    q0, qf = (rng.uniform(0.8 * lo, 0.8 * hi, (n, N)) for _ in range(2))
+    qd0, qdf = rng.uniform(-1.0, 1.0, (2, n, N)) * np.asarray(wam.qd_max) * rng.uniform(0.2, 1.2, (2, n, 1))
+    T = rng.uniform(0.15, 1.2, n)
+    c = tr.cubic(q0, qd0, qf, qdf, T)
+    closed = np.asarray(jax.jit(lambda c: lim.extrema_within_limits(c, wam, 1e-3))(c))
+    sampled = np.asarray(jax.jit(jax.vmap(lambda c: lim.cubic_within_limits(c, wam, 100, 1e-3)))(c))
+    assert 0.1 < closed.mean() < 0.9  # both outcomes are exercised
+    assert not np.any(closed & ~sampled)  # whatever the samples catch, the extrema catch
+    u = np.linspace(0.0, 1.0, 4001)
+    q, qd, qdd = (np.asarray(v) for v in tr.evaluate(c, u[:, None] * T))
+    tol, qd_max, qdd_max = 1e-3, np.asarray(wam.qd_max), np.asarray(wam.qdd_max)
+    margin = np.stack(  # ≤ 0 inside: rad for positions, fractions of the limits for speeds and accelerations
+        [lo - tol - q, q - hi - tol, np.abs(qd) / qd_max - (1 + tol), np.abs(qdd) / qdd_max - (1 + tol)]
+    ).max(axis=(0, 1, 3))  # (n,): the worst over kinds, time and joints
+    clear = np.abs(margin) > 1e-4  # not at the threshold to within the dense grid's resolution
+    assert clear.mean() > 0.95
+    np.testing.assert_array_equal(closed[clear], (margin <= 0)[clear])
+    bad = tr.Cubic(*(jnp.asarray(a) for a in (c.a3[0], c.a2[0], c.a1[0] * np.nan, c.a0[0])), jnp.asarray(T[0]))
+    assert not bool(lim.extrema_within_limits(bad, wam))
+
+
 def test_limit_violation_gradients_match_finite_differences():
     wam = WAMParams()
     q0, qd0 = np.zeros(N), np.zeros(N)

@@ -4,8 +4,9 @@ to start a held strike.
 The planners keep the arm inside the WAM's position, speed and acceleration limits over the whole strike and
 return ([K18] 34–35, 38–40; 57–58): ``extrema`` finds each joint's extreme values in closed form (with exact
 first and second derivatives, so they are constraints of ``ttjax.optim.constrained``), ``limit_margins`` and
-``strike_limit_terms`` turn them into c_in ≤ 0. ``within_limits`` is the one sampled check every player, the
-resting-posture search and ``ttjax.planning.verify`` apply to executed movements. ``strike_start`` chooses
+``strike_limit_terms`` turn them into c_in ≤ 0. ``within_limits`` is the one check every player, the
+resting-posture search and ``ttjax.planning.verify`` apply to executed movements: at samples, or at the
+closed-form extrema (``extrema_within_limits``, the optimising players'). ``strike_start`` chooses
 [M11] §III-A's awaiting stage: how long to hold before a cubic strike that must hit at T.
 """
 
@@ -33,6 +34,7 @@ __all__ = [
     "segment_limit_terms",
     "within_limits",
     "cubic_within_limits",
+    "extrema_within_limits",
     "StrikeStart",
     "STRIKE_DURATIONS",
     "strike_start",
@@ -341,6 +343,22 @@ def cubic_within_limits(c: Cubic, wam: WAMParams, samples: int = 100, tol: float
     """``within_limits`` at ``samples`` uniform points of a cubic segment (unbatched): one bool."""
     u = jnp.linspace(0.0, 1.0, samples, dtype=c.T.dtype)
     return jnp.all(within_limits(*evaluate(c, u[:, None] * c.T), wam, tol))
+
+
+def extrema_within_limits(c: Cubic, wam: WAMParams, tol: float = 1e-3) -> jax.Array:
+    """``within_limits`` at every t ∈ [0, T] of cubic segments: their closed-form extrema (38–40) tested, so
+    ``cubic_within_limits`` in the limit of infinitely many samples. Batch shape (...) → (...) bools.
+
+    It fails wherever the sampled check fails (every sample lies between the extrema) and, beyond it, on
+    an excess between samples; the optimising players' dense check (``pipeline.finish``), in a dozen
+    operations instead of 100 samples per segment.
+    """
+    e = extrema(c)
+    q = jnp.stack([e.q_min, e.q_max], axis=-2)  # each extreme position within both position limits
+    speeds = lambda a: jnp.broadcast_to(a[..., None, :], q.shape)
+    # non-finite coefficients fail, as every sample of them would (the extrema's selects may skip a NaN)
+    finite = jnp.all(jnp.isfinite(jnp.stack([c.a3, c.a2, c.a1, c.a0], axis=-1)), axis=(-2, -1)) & jnp.isfinite(c.T)
+    return jnp.all(within_limits(q, speeds(e.qd_max), speeds(e.qdd_max), wam, tol), axis=-1) & finite
 
 
 # Held strike: when to start the cubic ([M11] §III-A's awaiting stage) -----------------------------------

@@ -195,7 +195,9 @@ def solver_call(player: str, config: PlannerConfig, robust_plan: bool = False) -
 
 def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> Plan:
     """Step 6 for one ball: the ``Plan`` of a solution, its status set by the solver's status and the dense
-    limit check along strike and return."""
+    limit check along strike and return: ``limits.within_limits`` (``config.limit_tolerance``) at every
+    instant, from the segments' closed-form extrema (38–40; ``limits.extrema_within_limits``), which fails
+    wherever ``config.limit_samples`` samples would."""
     problem = prep.problem
     x, x_finite = strikemod.sanitize(sol.x, prep.x0)
     q_f, qd_f, T = strikemod.split(x)
@@ -216,9 +218,9 @@ def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> 
         iterations=jnp.asarray(sol.iterations, jnp.int32),
         multipliers=sol.multipliers,
     )
-    ok_along = lambda c: limits.cubic_within_limits(c, problem.params.wam, config.limit_samples, config.limit_tolerance)
     strike, ret = result.segments()
-    limits_ok = ok_along(strike) & ok_along(ret)
+    both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), strike, ret)  # one batch of two segments
+    limits_ok = jnp.all(limits.extrema_within_limits(both, problem.params.wam, config.limit_tolerance))
     failed = (
         ~x_finite
         | ~limits_ok
