@@ -166,7 +166,8 @@ class PlannerConfig:
         (≤ 0.6 s). A longer window is cut to the solved span.
       t_rest: duration of the return to the rest posture, s ([K18]: 1.0).
       t_land: default T_land of the Focused Player, s.
-      limit_samples: points per segment of the dense joint-limit check.
+      limit_samples: points per segment of the VHP player's dense joint-limit check (the Focused and
+        Defensive Players check the segments' closed-form extrema: every instant, ``pipeline.finish``).
       limit_tolerance: violation allowed by the dense check, as a fraction of each limit (positions: rad).
       defensive_iterations: iteration budget of the Defensive Player, whose landing constraints through the
         return flight need about twice the Focused Player's iterations (measured: 50–150 vs 25–50).
