@@ -33,6 +33,7 @@ from ttjax.planning.players import defensive, focused
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
 __all__ = [
+    "PREDICTION_UNROLL",
     "PROBLEMS",
     "ROBUST_PROBLEMS",
     "Prepared",
@@ -64,6 +65,12 @@ ROBUST_PROBLEMS = {
 """The players with a robust plan (``ttjax.planning.robust``): the Focused Player with the expected squared
 racket–ball offset over the sigma points as least-squares residuals added to its effort (its exact Hessian
 by the dense forward-over-reverse pass)."""
+
+
+PREDICTION_UNROLL = 4
+"""Integration steps per loop iteration of the prediction (``predict.predict``'s ``unroll``): the same path,
+a quarter of the sequential loop iterations (each costs µs on XLA:CPU): 0.30 → 0.26 ms for the 160 steps of
+one ball on one core (2 steps: 0.26, 8: 0.28, 16: 0.35 ms; 2026-12-22)."""
 
 
 class Prepared(NamedTuple):
@@ -105,7 +112,15 @@ def prepare(
     dtype = q0.dtype
 
     pred = predictmod.predict(
-        ball_pos, ball_vel, spin, params, dt=config.path_dt, horizon=config.horizon, integrator="rk4", events="table"
+        ball_pos,
+        ball_vel,
+        spin,
+        params,
+        dt=config.path_dt,
+        horizon=config.horizon,
+        integrator="rk4",
+        events="table",
+        unroll=PREDICTION_UNROLL,
     )
     window = strikemod.hitting_window(pred, q0, params)
     table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
@@ -184,7 +199,9 @@ def solver_call(player: str, config: PlannerConfig, robust_plan: bool = False) -
 
 def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> Plan:
     """Step 6 for one ball: the ``Plan`` of a solution, its status set by the solver's status and the dense
-    limit check along strike and return."""
+    limit check along strike and return: ``limits.within_limits`` (``config.limit_tolerance``) at every
+    instant, from the segments' closed-form extrema (38–40; ``limits.extrema_within_limits``), which fails
+    wherever ``config.limit_samples`` samples would."""
     problem = prep.problem
     x, x_finite = strikemod.sanitize(sol.x, prep.x0)
     q_f, qd_f, T = strikemod.split(x)
@@ -205,9 +222,9 @@ def finish(prep: Prepared, sol: constrained.Solution, config: PlannerConfig) -> 
         iterations=jnp.asarray(sol.iterations, jnp.int32),
         multipliers=sol.multipliers,
     )
-    ok_along = lambda c: limits.cubic_within_limits(c, problem.params.wam, config.limit_samples, config.limit_tolerance)
     strike, ret = result.segments()
-    limits_ok = ok_along(strike) & ok_along(ret)
+    both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), strike, ret)  # one batch of two segments
+    limits_ok = jnp.all(limits.extrema_within_limits(both, problem.params.wam, config.limit_tolerance))
     failed = (
         ~x_finite
         | ~limits_ok
