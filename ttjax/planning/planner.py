@@ -25,6 +25,7 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ttjax.optim import batch as batchmod
 from ttjax.optim import constrained
@@ -400,6 +401,13 @@ def _plan_with_rest_posture(
     return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), new)._replace(multipliers=out.multipliers)
 
 
+def _same_numbers(a: Params, b: Params) -> bool:
+    """Whether two Params of host numbers (floats or NumPy arrays) hold the same values."""
+    leaves_a, tree_a = jax.tree_util.tree_flatten(a)
+    leaves_b, tree_b = jax.tree_util.tree_flatten(b)
+    return tree_a == tree_b and all(np.array_equal(x, y) for x, y in zip(leaves_a, leaves_b, strict=True))
+
+
 def compile_planner(
     batch: int,
     *,
@@ -464,7 +472,7 @@ def compile_planner(
         on_host = [not isinstance(a, jax.Array) for a in jax.tree_util.tree_leaves(params)]
         if not any(on_host):
             return params
-        if all(on_host) and resident and resident[0][0] == params:  # an equal Params of host numbers
+        if all(on_host) and resident and _same_numbers(resident[0][0], params):  # an equal Params of host numbers
             return resident[0][1]
         converted = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), params)
         if all(on_host):
