@@ -158,9 +158,8 @@ def secant_update(curv, s, y, skip: float = 1e-8):
 
 
 def point_finite(p: Point) -> jax.Array:
-    """Whether every value and derivative stored at p is finite (one test over all of them: on the CPU a
-    reduction per field cost an op each, in every iteration)."""
-    return jnp.all(jnp.isfinite(jnp.concatenate([jnp.ravel(leaf) for leaf in p])))
+    """Whether every value and derivative stored at p is finite."""
+    return jnp.all(jnp.asarray([jnp.all(jnp.isfinite(leaf)) for leaf in p]))
 
 
 def args_have_nan(args) -> jax.Array:
