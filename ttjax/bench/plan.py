@@ -33,7 +33,7 @@ from ttjax.constants import INIT_POSTURES as POSTURES
 from ttjax.params import Params
 from ttjax.physics import predict
 from ttjax.planning import strike, targets
-from ttjax.planning.pipeline import PREDICTION_UNROLL, prepare
+from ttjax.planning.pipeline import predict_path, prepare
 from ttjax.planning.planner import compile_planner
 from ttjax.planning.types import PlannerConfig, PlanStatus, StrikeRequest
 from ttjax.planning.verify import Outcome, verify_plan
@@ -131,17 +131,7 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     params = balls[0][7]
 
     def prediction(x, v, w):
-        return predict.predict(
-            x,
-            v,
-            w,
-            params,
-            dt=config.path_dt,
-            horizon=config.horizon,
-            integrator="rk4",
-            events="table",
-            unroll=PREDICTION_UNROLL,
-        )
+        return predict_path(x, v, w, params, config)
 
     out = {"balls": n}
     out["prediction"], preds = _timed_phase(prediction, [(b[2], b[3], b[4]) for b in balls])

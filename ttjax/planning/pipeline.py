@@ -34,6 +34,7 @@ from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, StrikeRequest
 
 __all__ = [
     "PREDICTION_UNROLL",
+    "predict_path",
     "PROBLEMS",
     "ROBUST_PROBLEMS",
     "Prepared",
@@ -83,6 +84,22 @@ class Prepared(NamedTuple):
     inputs_ok: jax.Array  # False: an input other than the ball is bad (status INVALID_INPUT)
 
 
+def predict_path(ball_pos, ball_vel, spin, params: Params, config: PlannerConfig) -> predictmod.Prediction:
+    """Step 1 for one ball: its flight over ``config.horizon`` by RK4 of (9) on the ``config.path_dt`` grid with
+    the table bounce (10–13) inside the step, ``PREDICTION_UNROLL`` steps per loop iteration."""
+    return predictmod.predict(
+        ball_pos,
+        ball_vel,
+        spin,
+        params,
+        dt=config.path_dt,
+        horizon=config.horizon,
+        integrator="rk4",
+        events="table",
+        unroll=PREDICTION_UNROLL,
+    )
+
+
 def prepare(
     request: StrikeRequest,
     params: Params,
@@ -111,17 +128,7 @@ def prepare(
     q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest = request
     dtype = q0.dtype
 
-    pred = predictmod.predict(
-        ball_pos,
-        ball_vel,
-        spin,
-        params,
-        dt=config.path_dt,
-        horizon=config.horizon,
-        integrator="rk4",
-        events="table",
-        unroll=PREDICTION_UNROLL,
-    )
+    pred = predict_path(ball_pos, ball_vel, spin, params, config)
     window = strikemod.hitting_window(pred, q0, params)
     table, t_max = targets.hit_table_window(pred, spin, goal, t_land, params, window.t_lo, config.table_samples)
     t_hi = jnp.maximum(jnp.minimum(window.t_hi, t_max), window.t_lo)
