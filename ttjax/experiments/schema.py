@@ -46,6 +46,7 @@ from ttjax.sim import config as simconfig
 from ttjax.sim.config import SimConfig
 
 __all__ = [
+    "CHUNK_LAYOUT",
     "SweepError",
     "SweepConfig",
     "Axis",

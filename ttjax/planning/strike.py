@@ -35,6 +35,7 @@ __all__ = [
     "initial_guess",
     "SHOULDER",
     "REACH",
+    "EFFORT_SCALE",
     "sanitize",
     "sanitize_request",
 ]
