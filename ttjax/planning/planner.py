@@ -6,12 +6,9 @@ jittable); ``get_player`` maps a name to it: "focused" and "defensive" ([K18] §
 ``players.vhp``), "hold" (never moves, ``players.hold``). The closed loop (``ttjax.sim``) and this module's
 batched API use the same players.
 
-Batches: the optimising players run in jitted stages (prediction and set-up, then the solve), which compile
-separately — much faster than one large program (the first per player: their cold starts differ). A batch larger
-than ``PlannerConfig.lanes`` is solved in refilled lanes (``ttjax.optim.batch.solve_many``), so it costs
-about the sum of its balls' iterations rather than its slowest ball's times the batch size; a ball's plan is
-the one a plain batched solve gives, up to the rounding of batched arithmetic at another width. The VHP
-player is one vmapped program (``players.vhp.plan_vhp``, its plane traced).
+Batches: the optimising players run in jitted stages (``ttjax.planning.stages``: the preparation, then the
+solve — one ball unbatched, a CPU batch of Focused-Player balls one after the other, otherwise refilled
+lanes). The VHP player is one vmapped program (``players.vhp.plan_vhp``, its plane traced).
 
 Ahead-of-time compilation for a robot loop: ``compile_planner(batch, player=...)`` returns a compiled function
 for fixed shapes, so the first call in the control loop does not compile (see README).
@@ -27,13 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax.optim import batch as batchmod
-from ttjax.optim import constrained
 from ttjax.params import Params
-from ttjax.planning import inputs, pipeline, strike
+from ttjax.planning import inputs, pipeline, stages
 from ttjax.planning import robust as robustmod
-from ttjax.planning.pipeline import Prepared
 from ttjax.planning.players import hold, vhp
+from ttjax.planning.stages import PROGRAMS, batch_mode
 from ttjax.planning.types import Plan, PlannerConfig, PlanStatus, Player, StrikeRequest
 
 __all__ = [
@@ -141,132 +136,6 @@ def plan_one(
     return p.plan_one(request, params, PlannerConfig() if config is None else config, init if p.warm_start else None)
 
 
-@partial(jax.jit, static_argnames=("config", "player"))
-def _prepare_flat(
-    request: StrikeRequest, params: Params, init: Plan | None, cov=None, *, config: PlannerConfig, player: str
-) -> Prepared:
-    def one(r, i, c):
-        prep = pipeline.prepare(r, params, config, i, c, player=player)
-        return prep._replace(problem=prep.problem._replace(params=None))  # shared: not batched
-
-    if request.ball_pos.shape[0] == 1:
-        # One ball (the single-ball latency): unbatched, so the prediction's table event stays a branch taken
-        # in one step of ~160 (``events.flight_step``'s cond; under ``vmap`` it is a select of both sides).
-        first = lambda tree: jax.tree_util.tree_map(lambda a: a[0], tree)
-        return jax.tree_util.tree_map(lambda a: a[None], one(first(request), first(init), first(cov)))
-    axes = (0, None if init is None else 0, None if cov is None else 0)
-    return jax.vmap(one, in_axes=axes)(request, init, cov)
-
-
-@partial(jax.jit, static_argnames=("player", "config"))
-def _solve_flat(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
-    fn = lambda p: pipeline.solve_prepared(p._replace(problem=p.problem._replace(params=params)), player, config)
-    mode = batch_mode(prep.x0.shape[0], config, player)
-    if mode == "one":
-        # One ball: unbatched, so that the iteration's rare branches (a second trust-region solve on a face
-        # of the box or another piece of the model) stay conditionals taken only when needed; under a vmap of
-        # width one they are ``lane_cond``'s gather/scatter loops. 0.106 against 0.17 ms a Focused-Player
-        # iteration on one CPU core (2026-12-22).
-        return jax.tree_util.tree_map(lambda a: a[None], fn(jax.tree_util.tree_map(lambda a: a[0], prep)))
-    if mode == "sequential":  # one ball after the other, each solved as alone (``PlannerConfig.batch_solve``)
-        return jax.lax.map(fn, prep)
-    return jax.vmap(fn)(prep)
-
-
-PROGRAMS = {"prepare": _prepare_flat.__name__, "solve": _solve_flat.__name__}
-"""The names under which ``plan``'s batched preparation and solve appear in ``ttjax.compilation`` counts (a
-warm-started call of a batch shape already planned cold traces "prepare" again, "solve" not)."""
-
-
-@jax.jit
-def _lane_problem(prep: Prepared, params: Params):
-    """The batch's strike problems with the shared parameters broadcast to every ball, and their bounds."""
-    n = prep.x0.shape[0]
-    shared = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), params)
-    problem = prep.problem._replace(params=shared)
-    return problem, jax.vmap(strike.bounds)(problem)
-
-
-@partial(jax.jit, static_argnames=("config",))
-def _finish_flat(prep: Prepared, sol, params: Params, *, config: PlannerConfig) -> Plan:
-    fn = lambda p, s: pipeline.finish(p._replace(problem=p.problem._replace(params=params)), s, config)
-    return jax.vmap(fn)(prep, sol)
-
-
-def lane_count(batch: int, config: PlannerConfig) -> int:
-    """Lanes the batched planner solves ``batch`` balls in (``PlannerConfig.lanes``; ≥ batch: one vmap)."""
-    return batchmod.default_lanes(batch) if config.lanes is None else min(int(config.lanes), batch)
-
-
-def batch_mode(batch: int, config: PlannerConfig, player: str) -> str:
-    """How the solve stage runs ``batch`` balls of ``player`` (``PlannerConfig.batch_solve``): "one" (a
-    single ball, unbatched), "sequential" (one ball after the other in one program, ``lax.map``), "lanes"
-    (refilled lanes, ``ttjax.optim.batch.solve_many``) or "vmap" (one vmapped solve: no more balls than
-    lanes). "auto" is "sequential" for the Focused Player on the CPU (``jax.default_backend()``), "lanes"
-    otherwise."""
-    if batch == 1:
-        return "one"
-    mode = config.batch_solve
-    if mode == "auto":
-        mode = "sequential" if player == "focused" and jax.default_backend() == "cpu" else "lanes"
-    if mode == "lanes" and lane_count(batch, config) >= batch:
-        return "vmap"
-    return mode
-
-
-def _solve_lanes(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
-    """The solve stage in refilled lanes (``ttjax.optim.batch.solve_many``), then the plans' statuses."""
-    call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
-    problem, bounds = _lane_problem(prep, params)
-    sol = batchmod.solve_many(
-        call.objective,
-        prep.x0,
-        problem,
-        eq=call.eq,
-        ineq=call.ineq,
-        residuals=call.residuals,
-        lagrangian_hessian=call.lagrangian_hessian,
-        bounds=bounds,
-        config=call.config,
-        multipliers=prep.multipliers,
-        valid=prep.valid,
-        lanes=lane_count(prep.x0.shape[0], config),
-        steps=config.lane_steps,
-    )
-    return _finish_flat(prep, sol, params, config=config)
-
-
-def _solve_stage(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
-    traced = isinstance(prep.x0, jax.core.Tracer)  # under a caller's jit: no host loop, one vmapped solve
-    if not traced and batch_mode(prep.x0.shape[0], config, player) == "lanes":
-        return _solve_lanes(prep, params, player=player, config=config)
-    return _solve_flat(prep, params, player=player, config=config)
-
-
-def _cold_multipliers(prep: Prepared, params: Params, player: str, config: PlannerConfig) -> constrained.Multipliers:
-    """Zero multipliers with penalty 0 for a batch planned from scratch: the solver starts them at its own
-    initial penalty (``constrained.init``), exactly as with none, but the solve stage then sees the same
-    pytree cold and warm, so a warm-started batch reuses the cold batch's compiled solve."""
-    call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
-
-    def counts(p: Prepared):
-        problem = p.problem._replace(params=params)
-        return call.eq(p.x0, problem), call.ineq(p.x0, problem)
-
-    eq, ineq = jax.eval_shape(jax.vmap(counts), prep)
-    dtype = prep.x0.dtype
-    zeros = lambda s: jnp.zeros(s.shape, dtype)
-    return constrained.Multipliers(eq=zeros(eq), ineq=zeros(ineq), penalty=jnp.zeros(prep.x0.shape[:1], dtype))
-
-
-def _plan_flat(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config, cov=None) -> Plan:
-    """Batched planning of an optimising player in its jitted stages (see module doc)."""
-    prep = _prepare_flat(request, params, init, cov, config=config, player=player)
-    if prep.multipliers is None:
-        prep = prep._replace(multipliers=_cold_multipliers(prep, params, player, config))
-    return _solve_stage(prep, params, player=player, config=config)
-
-
 def plan(
     q0,
     qd0,
@@ -350,7 +219,9 @@ def plan(
     f = inputs.flatten_inputs(q0, qd0, ball_pos, ball_vel, spin, goal, t_land, q_rest, params, config.t_land)
     init_flat = None if init is None else inputs.flatten_like(init, f.batch)
     cov = None if robust is None else _flat_covariance(robust, f.batch, f.request.ball_pos.dtype)
-    return inputs.unflatten(_plan_flat(f.request, params, init_flat, player=player, config=config, cov=cov), f.batch)
+    return inputs.unflatten(
+        stages.plan_batch(f.request, params, init_flat, player=player, config=config, cov=cov), f.batch
+    )
 
 
 def _check_robust_player(player: str) -> None:
@@ -439,24 +310,24 @@ def compile_planner(
     init_spec = None
     if warm_start:
         init_spec = jax.eval_shape(
-            lambda r, p: _solve_flat(
-                _prepare_flat(r, p, None, config=config, player=player), p, player=player, config=config
+            lambda r, p: stages.solve_batch(
+                stages.prepare_batch(r, p, None, config=config, player=player), p, player=player, config=config
             ),
             request_spec,
             params_spec,
         )
-    prep_exe = _prepare_flat.lower(request_spec, params_spec, init_spec, config=config, player=player).compile()
+    prep_exe = stages.prepare_batch.lower(request_spec, params_spec, init_spec, config=config, player=player).compile()
     prep_spec = jax.eval_shape(
-        lambda *a: _prepare_flat(*a, config=config, player=player), request_spec, params_spec, init_spec
+        lambda *a: stages.prepare_batch(*a, config=config, player=player), request_spec, params_spec, init_spec
     )
     if batch_mode(batch, config, player) == "lanes":
         # The lanes' driver is a host loop over jitted rounds: compile them now with one call on a batch of
         # invalid balls (every lane finishes at once), so that the first real call does not compile.
         dummy = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), prep_spec)  # valid False: no iterations
-        jax.block_until_ready(_solve_lanes(dummy, params, player=player, config=config))
-        solve_exe = partial(_solve_lanes, player=player, config=config)
+        jax.block_until_ready(stages.solve_lanes(dummy, params, player=player, config=config))
+        solve_exe = partial(stages.solve_lanes, player=player, config=config)
     else:
-        solve_exe = _solve_flat.lower(prep_spec, params_spec, player=player, config=config).compile()
+        solve_exe = stages.solve_batch.lower(prep_spec, params_spec, player=player, config=config).compile()
 
     names = StrikeRequest._fields
     expected = {name: s.shape for name, s in zip(names, request_spec, strict=True)}
