@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ttjax.optim.compact import chunk_size, lane_cond
+from ttjax.optim.compact import capacity, chunk_size, lane_cond
 
 
 def _true(op):
@@ -79,9 +79,11 @@ def test_true_branch_runs_only_for_the_chunks_needed():
     assert {4.0, 17.0, 31.0} <= set(seen)
 
 
-def test_on_an_accelerator_every_element_computes_the_true_branch(monkeypatch):
-    """Off the CPU (``jax.default_backend()`` at trace time) the batched form is a select: the true branch
-    sees the whole batch (no chunk loop, which cost a GPU round 18–33× its time), with the same results."""
+@pytest.mark.parametrize("taking, computed", [(3, 10), (10, 10), (11, 40), (0, 0)])
+def test_on_an_accelerator_the_true_branch_runs_once_over_a_quarter_gathered(monkeypatch, taking, computed):
+    """Off the CPU (``jax.default_backend()`` at trace time) there is no chunk loop (it cost a GPU round
+    18–33× its time): the true branch runs once over ``capacity`` (a quarter of the batch, 10 of 40)
+    gathered elements when no more take it, over all 40 otherwise, and not at all when none does."""
     width = 40
     seen = []
 
@@ -91,16 +93,31 @@ def test_on_an_accelerator_every_element_computes_the_true_branch(monkeypatch):
 
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     x = jnp.arange(width, dtype=jnp.float64)
-    pred = jnp.zeros(width, bool).at[jnp.array([4, 17, 31])].set(True)
+    taken = np.random.default_rng(taking).permutation(width)[:taking]
+    pred = jnp.zeros(width, bool).at[jnp.asarray(taken, jnp.int32)].set(True)
     out = jax.jit(jax.vmap(lambda p, x: lane_cond(p, true_fn, lambda x: x, x)))(pred, x)
     jax.effects_barrier()
     np.testing.assert_array_equal(np.asarray(out), np.where(np.asarray(pred), 2.0 * np.arange(width), np.arange(width)))
-    assert sorted(seen) == list(map(float, range(width)))
-    xs, m = _data(13, seed=2)
-    preds = np.random.default_rng(3).random(13) < 0.3
-    got = jax.jit(jax.vmap(lambda p, x, m: lane_cond(p, _true, _false, (x, m))))(preds, xs, m)
-    want = _reference(preds, xs, m)
+    assert capacity(width) == 10 and capacity(13) == 8
+    assert len(seen) == computed
+    assert set(map(float, taken)) <= set(seen)
+
+
+@pytest.mark.parametrize("width", [13, 40])
+@pytest.mark.parametrize("fraction", [0.0, 0.2, 0.6, 1.0])
+def test_gathered_batching_equals_the_elementwise_cond(width, fraction):
+    x, m = _data(width, seed=width + 7)
+    pred = np.random.default_rng(5).random(width) < fraction
+    run = lambda p, x, m: lane_cond(p, _true, _false, (x, m), batching="gathered")
+    got = jax.jit(jax.vmap(run))(pred, x, m)
+    want = _reference(pred, x, m)
+    np.testing.assert_array_equal(np.asarray(got["flag"]), np.asarray(want["flag"]))
     np.testing.assert_allclose(np.asarray(got["x"]), np.asarray(want["x"]), rtol=1e-14, atol=1e-14)
+
+
+def test_unknown_batching_is_named():
+    with pytest.raises(ValueError, match="batching"):
+        lane_cond(jnp.asarray(True), _true, _false, (jnp.zeros(3), jnp.eye(3)), batching="loop")
 
 
 def _far_point(x, a):

@@ -115,6 +115,17 @@ def test_batched_equals_looped_and_warm_start_needs_fewer_iterations(focused_bat
     assert int(again.status[1]) == PlanStatus.INVALID_BALL
 
 
+def test_a_repeated_plan_call_traces_nothing(focused_batch):
+    """``plan`` on shapes it has planned before runs compiled programs only: no trace at all, not even of
+    the constraints' shapes (that alone cost ≈ 130 ms a call, 30 times a single ball's plan)."""
+    pos, vel, pl = focused_batch
+    with count_compilations() as seen:
+        again = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", t_land=T_LAND)
+    assert sum(seen.traces.values()) == 0, seen.traces
+    np.testing.assert_array_equal(np.asarray(again.status), np.asarray(pl.status))
+    np.testing.assert_array_equal(np.asarray(again.q_f), np.asarray(pl.q_f))
+
+
 @pytest.fixture(scope="module")
 def defensive_batch():
     """Defensive plans of four balls (the left gun's and a centre ball, twice) and their verification."""

@@ -13,13 +13,16 @@ holds, gathered into chunks of ``chunk_size(width)`` elements (8) in a loop that
 needed, and scatters their results back. Each element's result is its own branch's, computed by the same
 vmapped arithmetic on a narrower batch.
 
-That pays on the CPU only. On a GPU a batched ``eigh`` costs about the same at any width (2 ms for 25 000
-15 × 15 matrices on an H200, 0.5 ms for 1 000) while every chunk of the loop is a sequence of kernel
-launches: one round of 8 Focused-Player iterations at width 25 000 took 1.65 s compacted against 90 ms
-with both branches computed for every element (H200, float64, 2026-12-22,
-``benchmarks/gpu_profile_plan.py``; the Defensive Player 4.6 s against 0.14 s). So on any backend but the
-CPU (``jax.default_backend()`` when the batched program is traced) ``lane_cond`` batches as ``lax.cond``
-does: both branches for every element, then a select.
+Chunks of 8 pay on the CPU only. On a GPU every chunk of the loop is a sequence of kernel launches: one
+round of 8 Focused-Player iterations at width 25 000 took 1.65 s compacted in chunks against 90 ms with
+both branches computed for every element (H200, float64, 2026-12-22, ``benchmarks/gpu_profile_plan.py``;
+the Defensive Player 4.6 s against 0.14 s). So on any backend but the CPU (``jax.default_backend()`` when
+the batched program is traced) the true branch runs once, vmapped over a fixed ``capacity(width)`` (a
+quarter of the batch) of gathered elements when no more than that many take it, over the whole batch
+otherwise (then a select, as ``lax.cond`` batches), and not at all when none does. Wide, it pays where the
+branch is costly at any width: a batched ``eigh`` is 2.4 ms for 25 000 15 × 15 float64 matrices on an
+H100 (2026-12-22), and a Focused Player's iteration took its second solves in 13 % of 11 700 calls (300
+gun balls), each computed for every lane before.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import jax.numpy as jnp
 from jax import lax
 from jax.custom_batching import custom_vmap
 
-__all__ = ["lane_cond", "chunk_size"]
+__all__ = ["lane_cond", "BATCHINGS", "chunk_size", "capacity"]
 
 
 CHUNK = 8
@@ -43,10 +46,24 @@ def chunk_size(width: int) -> int:
     return 1 if width == 1 else CHUNK
 
 
-def lane_cond(pred, true_fn, false_fn, operand):
+def capacity(width: int) -> int:
+    """Elements the true branch is computed for, gathered, in a batch of ``width`` off the CPU: a quarter
+    of the batch, at least ``CHUNK``."""
+    return max(CHUNK, width // 4)
+
+
+BATCHINGS = ("chunks", "gathered")
+"""How a batched ``lane_cond`` computes its true branch: in chunks of ``CHUNK`` gathered elements (the CPU),
+or once over ``capacity(width)`` gathered elements (accelerators)."""
+
+
+def lane_cond(pred, true_fn, false_fn, operand, batching: str | None = None):
     """``lax.cond(pred, true_fn, false_fn, operand)`` whose batched form runs ``true_fn`` only where
     ``pred`` holds (see module doc). The branches must be functions of ``operand`` alone (no closed-over
-    batched values) and return pytrees of the same structure, shapes and dtypes."""
+    batched values) and return pytrees of the same structure, shapes and dtypes. ``batching``: one of
+    ``BATCHINGS``; None: "chunks" on the CPU, "gathered" elsewhere (``jax.default_backend()``)."""
+    if batching is not None and batching not in BATCHINGS:
+        raise ValueError(f"batching: expected one of {', '.join(BATCHINGS)} or None, got {batching!r}")
 
     @custom_vmap
     def cond(pred, operand):
@@ -61,8 +78,9 @@ def lane_cond(pred, true_fn, false_fn, operand):
         if not pred_batched:  # one predicate for the whole batch: a real conditional
             out = lax.cond(pred, jax.vmap(true_fn), jax.vmap(false_fn), operand)
             return out, jax.tree.map(lambda _: True, out)
-        if jax.default_backend() != "cpu":  # an accelerator: both branches and a select (module doc)
-            out = jax.vmap(lambda p, o: lax.cond(p, true_fn, false_fn, o))(pred, operand)
+        mode = batching or ("chunks" if jax.default_backend() == "cpu" else "gathered")
+        if mode == "gathered":  # one gathered batch of ``capacity`` elements (module doc)
+            out = _gathered(width, pred, true_fn, false_fn, operand)
             return out, jax.tree.map(lambda _: True, out)
         out = jax.vmap(false_fn)(operand)
         size = chunk_size(width)
@@ -88,3 +106,28 @@ def lane_cond(pred, true_fn, false_fn, operand):
         return out, jax.tree.map(lambda _: True, out)
 
     return cond(pred, operand)
+
+
+def _gathered(width: int, pred, true_fn, false_fn, operand):
+    """The batched ``lane_cond`` "gathered": ``false_fn`` for every element; ``true_fn`` for none, for the
+    first ``capacity(width)`` elements gathered (when no more take it), or for all with a select."""
+    out = jax.vmap(false_fn)(operand)
+    cap = capacity(width)
+    if cap >= width:
+        return jax.vmap(lambda p, o, f: lax.cond(p, true_fn, lambda _: f, o))(pred, operand, out)
+    count = jnp.sum(pred.astype(jnp.int32))
+
+    def gathered(out):
+        order = jnp.argsort(~pred, stable=True)[:cap]  # the elements that take it first, in their order
+        result = jax.vmap(true_fn)(jax.tree.map(lambda a: a[order], operand))
+        target = jnp.where(jnp.arange(cap) < count, order, width)  # the rest go to a spare row
+        write = lambda o, r: jnp.concatenate([o, o[:1]]).at[target].set(r)[:width]
+        return jax.tree.map(write, out, result)
+
+    def every(out):
+        result = jax.vmap(true_fn)(operand)
+        pick = lambda r, o: jnp.where(pred.reshape(pred.shape + (1,) * (r.ndim - 1)), r, o)
+        return jax.tree.map(pick, result, out)
+
+    branch = jnp.where(count == 0, 0, jnp.where(count <= cap, 1, 2))
+    return lax.switch(branch, [lambda out: out, gathered, every], out)

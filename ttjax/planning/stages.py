@@ -51,9 +51,13 @@ def prepare_batch(
         # One ball (the single-ball latency): unbatched, so the prediction's table event stays a branch taken
         # in one step of ~160 (``events.flight_step``'s cond; under ``vmap`` it is a select of both sides).
         first = lambda tree: jax.tree_util.tree_map(lambda a: a[0], tree)
-        return jax.tree_util.tree_map(lambda a: a[None], one(first(request), first(init), first(cov)))
-    axes = (0, None if init is None else 0, None if cov is None else 0)
-    return jax.vmap(one, in_axes=axes)(request, init, cov)
+        prep = jax.tree_util.tree_map(lambda a: a[None], one(first(request), first(init), first(cov)))
+    else:
+        axes = (0, None if init is None else 0, None if cov is None else 0)
+        prep = jax.vmap(one, in_axes=axes)(request, init, cov)
+    if prep.multipliers is None:  # here, so that their shapes are found once per compile, not per call
+        prep = prep._replace(multipliers=cold_multipliers(prep, params, player, config))
+    return prep
 
 
 @partial(jax.jit, static_argnames=("player", "config"))
@@ -144,7 +148,9 @@ def solve_stage(prep: Prepared, params: Params, *, player: str, config: PlannerC
 def cold_multipliers(prep: Prepared, params: Params, player: str, config: PlannerConfig) -> constrained.Multipliers:
     """Zero multipliers with penalty 0 for a batch planned from scratch: the solver starts them at its own
     initial penalty (``constrained.init``), exactly as with none, but the solve stage then sees the same
-    pytree cold and warm, so a warm-started batch reuses the cold batch's compiled solve."""
+    pytree cold and warm, so a warm-started batch reuses the cold batch's compiled solve. ``prepare_batch``
+    adds them inside its program: their shapes come from tracing the problem's constraints, ≈ 130 ms that
+    every ``plan`` call paid when done outside (one CPU core, 2026-12-22)."""
     call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
 
     def counts(p: Prepared):
@@ -160,6 +166,4 @@ def cold_multipliers(prep: Prepared, params: Params, player: str, config: Planne
 def plan_batch(request: StrikeRequest, params: Params, init: Plan | None, *, player: str, config, cov=None) -> Plan:
     """Batched planning of an optimising player in its jitted stages (see module doc)."""
     prep = prepare_batch(request, params, init, cov, config=config, player=player)
-    if prep.multipliers is None:
-        prep = prep._replace(multipliers=cold_multipliers(prep, params, player, config))
     return solve_stage(prep, params, player=player, config=config)
