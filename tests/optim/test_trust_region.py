@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ttjax.optim.trust_region import newton_step, trust_region_step
+from ttjax.optim.trust_region import trust_region_step
 
 jax.config.update("jax_enable_x64", True)
 
@@ -64,40 +64,3 @@ def test_held_variables_stay_zero_and_the_rest_solve_the_reduced_problem():
     p = np.asarray(_step(h, g, 1e3, jnp.asarray(free)))
     assert np.all(p[~free] == 0.0)
     np.testing.assert_allclose(p[free], -np.linalg.solve(h[np.ix_(free, free)], g[free]), rtol=1e-10, atol=1e-12)
-
-
-def _mixed_problems():
-    """Interior Newton steps, boundary steps of positive definite and of indefinite H, held variables."""
-    rows = []
-    for seed in range(12):
-        h, g = _problem(100 + seed, [0.0, 0.0, -3.0][seed % 3])
-        newton = np.linalg.norm(np.linalg.solve(h, g))
-        radius = [2.0 * newton, 0.05, 10.0][seed % 3]
-        free = np.ones(N, bool)
-        if seed % 4 == 3:
-            free[[1, 8]] = False
-        rows.append((h, g, radius, free))
-    return [np.stack(a) for a in zip(*rows, strict=True)]
-
-
-def test_newton_first_gives_the_eigendecomposition_step_alone_and_batched():
-    h, g, radius, free = _mixed_problems()
-    exact = jax.jit(jax.vmap(lambda *a: trust_region_step(*a, newton_first=False)))(h, g, radius, free)
-    first = jax.jit(jax.vmap(lambda *a: trust_region_step(*a, newton_first=True)))(h, g, radius, free)
-    alone = [_step_first(h[i], g[i], radius[i], free[i]) for i in range(h.shape[0])]
-    np.testing.assert_allclose(np.asarray(first), np.asarray(exact), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(np.stack(alone), np.asarray(exact), rtol=1e-9, atol=1e-12)
-
-
-_step_first = jax.jit(lambda *a: trust_region_step(*a, newton_first=True))
-
-
-@pytest.mark.parametrize("case", ["inside", "outside", "indefinite"])
-def test_newton_step_solves_only_inside_with_a_positive_definite_hessian(case):
-    h, g = _problem(3, -3.0 if case == "indefinite" else 0.0)
-    newton = np.linalg.norm(np.linalg.solve(h, g))
-    radius = {"inside": 2.0, "outside": 0.5, "indefinite": 1e3}[case] * newton
-    p, solved = newton_step(jnp.asarray(h), jnp.asarray(g), radius, jnp.ones(N, bool))
-    assert bool(solved) == (case == "inside")
-    if case == "inside":
-        np.testing.assert_allclose(np.asarray(p), -np.linalg.solve(h, g), rtol=1e-10, atol=1e-12)

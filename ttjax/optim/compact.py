@@ -21,8 +21,10 @@ the batched program is traced) the true branch runs once, vmapped over a fixed `
 quarter of the batch) of gathered elements when no more than that many take it, over the whole batch
 otherwise (then a select, as ``lax.cond`` batches), and not at all when none does. Wide, it pays where the
 branch is costly at any width: a batched ``eigh`` is 2.4 ms for 25 000 15 × 15 float64 matrices on an
-H100 (2026-12-22), and a Focused Player's iteration took its second solves in 13 % of 11 700 calls (300
-gun balls), each computed for every lane before.
+H100, and the Focused Player's iterations took their second solves in 13 % of 11 700 calls (300 gun balls,
+one after the other), each computed for every lane before. 100 000 gun balls on an H100, float64, same run
+(``ttjax bench plan --batches 100000 --branches select,default``, 2026-12-22): Focused Player 3.51e4 →
+4.70e4 strikes/s, Defensive Player 2.33e4 → 2.85e4.
 """
 
 from __future__ import annotations

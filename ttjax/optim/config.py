@@ -112,11 +112,10 @@ class SolverConfig:
         constraints per rejected step (measured on 30 gun balls, 2-core CPU: Defensive Player 1.21 vs
         1.47 ms per iteration, 27 vs 26 converged; Focused Player 17 vs 17.5 median iterations).
       compact_branches: under ``vmap``, take the iteration's rare second trust-region solves (on a face of
-        the box; on the model piece a step lands on), and on the CPU the eigendecomposition behind a Newton
-        step that is not the answer (``trust_region.trust_region_step``), only for the problems that need
-        them, gathered (``ttjax.optim.compact.lane_cond``: chunks of 8 on the CPU, one quarter-width batch
-        on an accelerator), instead of for every problem of the batch (a batched ``lax.cond`` is a select:
-        each solve one more eigendecomposition per problem). Same iteration per problem; its rounding then
+        the box; on the model piece a step lands on) only for the problems that need them, gathered
+        (``ttjax.optim.compact.lane_cond``: chunks of 8 on the CPU, one quarter-width batch on an
+        accelerator), instead of for every problem of the batch (a batched ``lax.cond`` is a select: each
+        solve one more eigendecomposition per problem). Same iteration per problem; its rounding then
         depends on the batch it is in (where in a chunk it is computed), so a problem's result is equal to
         that of another batch only to rounding. Off by default; the planners turn it on
         (``PlannerConfig.solver``).

@@ -45,13 +45,13 @@ def _face_step(x, lower, upper, held0, radius, grad, hess, cond=lax.cond):
     remaining face (``cond``: ``lax.cond``, or ``lane_cond`` to solve it in a batch only for the problems
     that need it). Returns the step (inside the box), whether it is finite, and the held variables."""
     zeros = jnp.zeros_like(x)
-    d = trust_region_step(hess, grad + mm(hess, zeros), radius, ~held0, cond=cond)
+    d = trust_region_step(hess, grad + mm(hess, zeros), radius, ~held0)
     pinned = ~held0 & ((x + d <= lower) | (x + d >= upper))
     s_pinned = jnp.where(pinned, jnp.clip(x + d, lower, upper) - x, zeros)
 
     def on_face(op):
         hess, grad, s_pinned, radius, held, _ = op
-        return trust_region_step(hess, grad + mm(hess, s_pinned), radius, ~held, cond=cond)
+        return trust_region_step(hess, grad + mm(hess, s_pinned), radius, ~held)
 
     again = jnp.any(pinned)
     held = jnp.where(again, held0 | pinned, held0)

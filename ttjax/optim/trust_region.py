@@ -4,13 +4,6 @@
 (Moré–Sorensen) from one symmetric eigendecomposition, with some variables held at zero (those at a bound
 of the box); ``second_order_correction`` is the minimum-norm step that removes the constraints' second-order
 error of a rejected step (the Maratos effect).
-
-On the CPU the Newton step is tried first: a Cholesky factorisation of a positive definite H whose step
-−H⁻¹g lies inside the region is the subproblem's solution, and costs 3 µs against 30 µs for the
-eigendecomposition of a 15 × 15 matrix (one core, 2026-12-22); the eigendecomposition runs only when the
-Newton step is not the answer (``lane_cond``: in a batch, only for the problems that need it). On a GPU a
-batched eigendecomposition is one kernel (2.4 ms for 25 000 15 × 15 float64 matrices on an H100, against
-0.5 ms for a Cholesky factorisation and 0.6 ms for its solve), so there the eigendecomposition alone runs.
 """
 
 from __future__ import annotations
@@ -18,44 +11,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ttjax.optim.compact import lane_cond
 from ttjax.optim.lagrangian import mm
 
-__all__ = ["trust_region_step", "newton_step", "second_order_correction"]
+__all__ = ["trust_region_step", "second_order_correction"]
 
 
-def trust_region_step(
-    hess, grad, radius, free, iterations: int = 8, newton_first: bool | None = None, cond=lane_cond
-):
-    """Minimise gᵀp + ½ pᵀHp over ‖p‖ ≤ radius, p = 0 on the held variables: the interior Newton step when
-    it is the answer (tried first if ``newton_first``; None: on the CPU, ``jax.default_backend()``), else
-    ``more_sorensen`` (through ``cond``: ``lane_cond``, or ``lax.cond`` to run it for a whole batch).
-    Returns the step p, (n,)."""
-    if newton_first is None:
-        newton_first = jax.default_backend() == "cpu"
-    if not newton_first:
-        return more_sorensen(hess, grad, radius, free, iterations)
-    p, interior = newton_step(hess, grad, radius, free)
-    exact = lambda op: more_sorensen(*op[:4], iterations=iterations)
-    return cond(~interior, exact, lambda op: op[4], (hess, grad, radius, free, p))
-
-
-def newton_step(hess, grad, radius, free):
-    """The Newton step p = −H⁻¹g on the free variables (held ones at zero) by a Cholesky factorisation, and
-    whether it solves the trust-region subproblem: H positive definite (the factorisation exists) and
-    ‖p‖ ≤ radius. Returns (p, solved)."""
-    both = free[:, None] & free[None, :]
-    h = jnp.where(both, hess, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
-    g = jnp.where(free, grad, 0.0)
-    chol = jnp.linalg.cholesky(h)
-    factored = jnp.all(jnp.isfinite(chol)) & jnp.all(jnp.diag(chol) > 0.0)
-    chol = jnp.where(factored, chol, jnp.eye(h.shape[0], dtype=h.dtype))
-    p = jnp.where(free, -jax.scipy.linalg.cho_solve((chol, True), g), 0.0)
-    solved = factored & jnp.all(jnp.isfinite(p)) & (mm(p, p) <= radius**2)
-    return p, solved
-
-
-def more_sorensen(hess, grad, radius, free, iterations: int = 8):
+def trust_region_step(hess, grad, radius, free, iterations: int = 8):
     """Minimise gᵀp + ½ pᵀHp over ‖p‖ ≤ radius, p = 0 on the held variables (Moré–Sorensen).
 
     One symmetric eigendecomposition H = QΛQᵀ gives p(ν) = −Q (Λ + ν)⁻¹ Qᵀg for every ν, so the secular
