@@ -126,6 +126,19 @@ def test_a_repeated_plan_call_traces_nothing(focused_batch):
     np.testing.assert_array_equal(np.asarray(again.q_f), np.asarray(pl.q_f))
 
 
+def test_threads_change_no_plan(focused_batch):
+    """The fixture's batch of 6 ran its solve stage in parts on threads (``solve_threads`` None: the
+    cores); one part, the same program unsplit, gives the same plans bit for bit."""
+    from ttjax.planning.stages import solve_parts
+
+    if solve_parts(6, PlannerConfig(), "focused") < 2:
+        pytest.skip("one CPU core here: the fixture's batch was not split")
+    pos, vel, pl = focused_batch
+    one = plan(Q_CENTRE, jnp.zeros(7), pos, vel, player="focused", t_land=T_LAND, config=PlannerConfig(solve_threads=1))
+    for name in ("q_f", "qd_f", "T", "status", "iterations", "cost"):
+        np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(pl, name)), err_msg=name)
+
+
 @pytest.fixture(scope="module")
 def defensive_batch():
     """Defensive plans of four balls (the left gun's and a centre ball, twice) and their verification."""

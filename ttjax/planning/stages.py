@@ -12,6 +12,8 @@ rounding of batched arithmetic at another width), or one vmapped solve when it h
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -32,6 +34,8 @@ __all__ = [
     "finish_batch",
     "lane_count",
     "batch_mode",
+    "solve_parts",
+    "solve_in_parts",
     "solve_lanes",
     "solve_stage",
     "cold_multipliers",
@@ -116,6 +120,31 @@ def batch_mode(batch: int, config: PlannerConfig, player: str) -> str:
     return mode
 
 
+def solve_parts(batch: int, config: PlannerConfig, player: str) -> int:
+    """Parts a batch's solve stage runs in, one thread each (``PlannerConfig.solve_threads``): more than one
+    only for a "sequential" batch, and never more than it has balls."""
+    if batch_mode(batch, config, player) != "sequential":
+        return 1
+    threads = config.solve_threads
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(int(threads), batch))
+
+
+def solve_in_parts(solve, prep: Prepared, params: Params, parts: int) -> Plan:
+    """``solve(prep, params)`` of a batch in ``parts`` equal contiguous parts run by as many threads, the
+    last part padded with copies of the last ball (solved and dropped); ``solve`` takes parts of
+    ``-(-batch // parts)`` balls and solves each ball as alone, so the plans are those of one call."""
+    n = prep.x0.shape[0]
+    size = -(-n // parts)
+    pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size * parts - n, axis=0)])
+    padded = jax.tree_util.tree_map(pad, prep)
+    chunks = [jax.tree_util.tree_map(lambda a, i=i: a[i * size : (i + 1) * size], padded) for i in range(parts)]
+    with ThreadPoolExecutor(parts) as pool:
+        outs = list(pool.map(lambda c: jax.block_until_ready(solve(c, params)), chunks))
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:n], *outs)
+
+
 def solve_lanes(prep: Prepared, params: Params, *, player: str, config: PlannerConfig) -> Plan:
     """The solve stage in refilled lanes (``ttjax.optim.batch.solve_many``), then the plans' statuses."""
     call = pipeline.solver_call(player, config, robust_plan=prep.problem.sigma is not None)
@@ -142,6 +171,9 @@ def solve_stage(prep: Prepared, params: Params, *, player: str, config: PlannerC
     traced = isinstance(prep.x0, jax.core.Tracer)  # under a caller's jit: no host loop, one vmapped solve
     if not traced and batch_mode(prep.x0.shape[0], config, player) == "lanes":
         return solve_lanes(prep, params, player=player, config=config)
+    parts = 1 if traced else solve_parts(prep.x0.shape[0], config, player)
+    if parts > 1:
+        return solve_in_parts(partial(solve_batch, player=player, config=config), prep, params, parts)
     return solve_batch(prep, params, player=player, config=config)
 
 

@@ -204,6 +204,11 @@ class PlannerConfig:
         a loop of RK4 steps) is cheaper per ball batched. Measured (2-core CPU, one core, the other busy,
         300 gun balls, ``ttjax bench plan --batches 300 --lanes default,lanes``): Focused Player 144
         strikes/s sequential against 125 in lanes (compile 32 against 52 s), Defensive Player 57 against 83.
+      solve_threads: threads that solve a "sequential" batch at once, each a contiguous part of it with the
+        same compiled program (XLA:CPU runs one program on one core); None: the CPU cores this process may
+        run on (``os.sched_getaffinity``); 1: one part. Each ball is still solved exactly as alone. Measured
+        on the 2-core CPU (two batches of 100 Focused-Player gun balls): 371 strikes/s one after the other,
+        493 in two threads (the two cores share execution resources).
       lanes, lane_steps: a batch of more balls than ``lanes`` is solved in ``lanes`` refilled lanes,
         ``lane_steps`` iterations per round (``ttjax.optim.batch.solve_many``): the batch then costs about the
         sum of its balls' iterations instead of its slowest ball's times the batch size. None: a quarter of
@@ -256,6 +261,7 @@ class PlannerConfig:
     defensive_net_line_margin: float = 0.6
     defensive_net_clearance: float = 0.15
     batch_solve: str = "auto"
+    solve_threads: int | None = None
     lanes: int | None = None
     lane_steps: int = 8
     robust_weight: float = 1.0
@@ -279,6 +285,9 @@ class PlannerConfig:
                 raise ValueError(f"{name}: expected a finite distance >= 0 m, got {value!r}")
         if self.batch_solve not in BATCH_SOLVES:
             raise ValueError(f"batch_solve: expected one of {', '.join(BATCH_SOLVES)}, got {self.batch_solve!r}")
+        threads = self.solve_threads
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"solve_threads: expected None or a positive int, got {threads!r}")
         lanes_ok = self.lanes is None or (isinstance(self.lanes, int) and not isinstance(self.lanes, bool))
         if not lanes_ok or (self.lanes is not None and self.lanes < 1):
             raise ValueError(f"lanes: expected None or a positive int, got {self.lanes!r}")
