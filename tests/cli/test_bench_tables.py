@@ -9,7 +9,9 @@ RECORD = {
     "players": {
         "focused": {
             "latency": {"n": 5, "compile_s": 31.0, "median_ms": 7.0, "p90_ms": 9.0, "median_iterations": 20.0},
-            "throughput": [{"batch": 1, "compile_s": 31.0, "median_s": 0.007, "strikes_per_s": 140.0}],
+            "throughput": [
+                {"batch": 1, "compile_s": 31.0, "median_s": 0.007, "strikes_per_s": 140.0, "mode": "one", "threads": 1}
+            ],
             "success": {
                 "left": {"returned": 9, "valid": 10, "return_rate_of_valid": 0.9, "usable_but_not_returned": 1}
             },
@@ -31,7 +33,8 @@ def test_plan_tables_are_separate_with_unambiguous_headers():
         assert all(len(r) == len(columns) for r in rows)
     latency, throughput = tables[1], tables[2]
     assert latency[2] == [["focused", 31.0, 7.0, 9.0, 20.0, 5]]
-    assert throughput[2][0][:3] == ["focused", 1, 31.0]  # batch 1's compile is the latency section's real one
+    # how the batch was solved, then batch 1's compile: the latency section's real one
+    assert throughput[2][0][:5] == ["focused", 1, "one", 1, 31.0]
     assert bench_plan.tables({"players": {}}) == []
 
 

@@ -32,7 +32,7 @@ from ttjax.constants import GUN_STD, TOPSPIN
 from ttjax.constants import INIT_POSTURES as POSTURES
 from ttjax.params import Params
 from ttjax.physics import predict
-from ttjax.planning import strike, targets
+from ttjax.planning import stages, strike, targets
 from ttjax.planning.pipeline import predict_path, prepare
 from ttjax.planning.planner import compile_planner
 from ttjax.planning.types import PlannerConfig, PlanStatus, StrikeRequest
@@ -169,7 +169,11 @@ def throughput(
             jax.block_until_ready(planner(*args))
             ts.append(time.perf_counter() - start)
         t = statistics.median(ts)
-        rows.append({"batch": b, "compile_s": compile_s, "median_s": t, "strikes_per_s": b / t})
+        mode = stages.batch_mode(b, config, player)
+        parts = stages.solve_parts(b, config, player)  # threads of a one-after-the-other batch
+        rows.append(
+            {"batch": b, "compile_s": compile_s, "median_s": t, "strikes_per_s": b / t, "mode": mode, "threads": parts}
+        )
     return rows
 
 
@@ -219,7 +223,15 @@ def tables(record: dict) -> list[tuple[str, list[str], list[list]]]:
         if "latency" in e
     ]
     throughput_rows = [
-        [label, tp["batch"], tp["compile_s"], tp["median_s"], tp["strikes_per_s"]]
+        [
+            label,
+            tp["batch"],
+            tp.get("mode", "?"),
+            tp.get("threads", 1),
+            tp["compile_s"],
+            tp["median_s"],
+            tp["strikes_per_s"],
+        ]
         for label, e in players
         for tp in e.get("throughput", [])
     ]
@@ -239,7 +251,7 @@ def tables(record: dict) -> list[tuple[str, list[str], list[list]]]:
         ),
         (
             "batch throughput",
-            ["player", "batch", "compile s (from scratch)", "median s per batch", "strikes/s"],
+            ["player", "batch", "solve", "threads", "compile s (from scratch)", "median s per batch", "strikes/s"],
             throughput_rows,
         ),
         (
