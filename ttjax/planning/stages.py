@@ -3,7 +3,8 @@
 Each stage is its own jitted program, so they compile separately — much faster than one large program — and
 the preparation is compiled once per player (their cold starts differ). The solve stage runs a batch as
 ``batch_mode`` says (``PlannerConfig.batch_solve``): one ball unbatched; on the CPU the Focused Player's balls
-one after the other in one program (``lax.map``, each exactly as alone); otherwise in refilled lanes
+one after the other in one program (``lax.map``, each exactly as alone), in equal parts that threads solve at
+once (``solve_parts``, ``PlannerConfig.solve_threads``); otherwise in refilled lanes
 (``ttjax.optim.batch.solve_many``), so that a batch costs about the sum of its balls' iterations rather than
 its slowest ball's times the batch size (a ball's plan is the one a plain batched solve gives, up to the
 rounding of batched arithmetic at another width), or one vmapped solve when it has no more balls than lanes.
