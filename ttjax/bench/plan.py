@@ -51,7 +51,10 @@ def gun_batch(side: str, n: int, seed: int, std: float = GUN_STD, delay: float =
     return pred.pos[:, -1], pred.vel[:, -1], w
 
 
-def _inputs(side: str, n: int, seed: int, spin=None, params=None):
+def gun_inputs(side: str, n: int, seed: int, spin=None, params=None):
+    """The planner's arguments for ``n`` balls of the ``side`` gun (``gun_batch``), the robot in the posture
+    opposite the gun: (q0, qd0, ball_pos, ball_vel, spin, goal, t_land, params, q_rest), as a
+    ``compile_planner`` planner takes them."""
     params = Params() if params is None else params
     pos, vel, w = gun_batch(side, n, seed, spin=spin, params=params)
     q0 = jnp.broadcast_to(jnp.asarray(POSTURES[side], pos.dtype), (n, 7))
@@ -78,7 +81,7 @@ def latency(player: str, n: int, config: PlannerConfig, seed: int = 1, planners:
     sides = list(GUNS)
     times, iters, status = [], [], []
     for i in range(n):
-        args = _inputs(sides[i % 3], 1, seed + i)
+        args = gun_inputs(sides[i % 3], 1, seed + i)
         jax.block_until_ready(args)
         start = time.perf_counter()
         out = jax.block_until_ready(planner(*args))
@@ -122,7 +125,7 @@ def phases(n: int, config: PlannerConfig, seed: int = 11) -> dict:
     table bounce, ``config.path_dt``), the hitting window, the racket table over the window (BVP (21) and
     (16)), the IK start (both faces); then the whole ``prepare`` (one program, as the planner runs it).
     """
-    per_side = {side: _inputs(side, -(-n // len(GUNS)), seed) for side in GUNS}
+    per_side = {side: gun_inputs(side, -(-n // len(GUNS)), seed) for side in GUNS}
     sides = list(GUNS)
     balls = []
     for i in range(n):
@@ -161,7 +164,7 @@ def throughput(
     planners = {} if planners is None else planners
     for b in batches:
         planner, compile_s = compiled(planners, b, player, config)
-        args = _inputs("centre", b, 7)
+        args = gun_inputs("centre", b, 7)
         jax.block_until_ready(planner(*args))
         ts = []
         for _ in range(repeats):
@@ -182,7 +185,7 @@ def success(player: str, n: int, config: PlannerConfig, spin=None, seed: int = 3
 
     out = {}
     for side in GUNS:
-        q0, qd0, pos, vel, w, goal, t_land, params, q_rest = _inputs(side, n, seed, spin=spin)
+        q0, qd0, pos, vel, w, goal, t_land, params, q_rest = gun_inputs(side, n, seed, spin=spin)
         start = time.perf_counter()
         pl = plan(q0, qd0, pos, vel, player=player, spin=w, goal=goal, t_land=t_land, q_rest=q_rest, config=config)
         jax.block_until_ready(pl)

@@ -327,7 +327,7 @@ def compile_planner(
         jax.block_until_ready(stages.solve_lanes(dummy, params, player=player, config=config))
         solve_exe = partial(stages.solve_lanes, player=player, config=config)
     elif (parts := stages.solve_parts(batch, config, player)) > 1:  # threads, each a part (``solve_threads``)
-        size = -(-batch // parts)
+        size = stages.part_size(batch, parts)
         part_spec = jax.tree.map(lambda s: jax.ShapeDtypeStruct((size,) + s.shape[1:], s.dtype), prep_spec)
         part_exe = stages.solve_batch.lower(part_spec, params_spec, player=player, config=config).compile()
         solve_exe = partial(stages.solve_in_parts, part_exe, parts=parts)

@@ -36,6 +36,7 @@ __all__ = [
     "lane_count",
     "batch_mode",
     "solve_parts",
+    "part_size",
     "solve_in_parts",
     "solve_lanes",
     "solve_stage",
@@ -132,12 +133,17 @@ def solve_parts(batch: int, config: PlannerConfig, player: str) -> int:
     return max(1, min(int(threads), batch))
 
 
+def part_size(batch: int, parts: int) -> int:
+    """Balls per part of a batch solved in ``parts`` equal parts (the last padded)."""
+    return -(-batch // parts)
+
+
 def solve_in_parts(solve, prep: Prepared, params: Params, parts: int) -> Plan:
     """``solve(prep, params)`` of a batch in ``parts`` equal contiguous parts run by as many threads, the
     last part padded with copies of the last ball (solved and dropped); ``solve`` takes parts of
-    ``-(-batch // parts)`` balls and solves each ball as alone, so the plans are those of one call."""
+    ``part_size(batch, parts)`` balls and solves each ball as alone, so the plans are those of one call."""
     n = prep.x0.shape[0]
-    size = -(-n // parts)
+    size = part_size(n, parts)
     pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size * parts - n, axis=0)])
     padded = jax.tree_util.tree_map(pad, prep)
     chunks = [jax.tree_util.tree_map(lambda a, i=i: a[i * size : (i + 1) * size], padded) for i in range(parts)]
